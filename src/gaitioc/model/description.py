@@ -94,7 +94,9 @@ class PathPolynomial:
     Terms are all monomials Π q_i^e_i with Σ e_i ≤ ``order``, ordered as OpenSim's
     MultivariatePolynomialFunction, so the same coefficients define a FunctionBasedPath on export.
     ``fit_rms``/``fit_max`` (m) and ``moment_arm_max`` (m) report the fit error against the
-    geometric path evaluated by OpenSim.
+    geometric path evaluated by OpenSim over the coordinates' whole ranges; the ``*_gait`` values
+    over the joint bounds of the collocation problems (thesis Ch. 4.2.1), where the published
+    conditional points (e.g. vasti beyond 81° of knee flexion) no longer act.
     """
 
     coordinates: list[str]
@@ -103,6 +105,8 @@ class PathPolynomial:
     fit_rms: float = float("nan")
     fit_max: float = float("nan")
     moment_arm_max: float = float("nan")
+    fit_max_gait: float = float("nan")
+    moment_arm_max_gait: float = float("nan")
 
 
 @dataclass

@@ -1,0 +1,86 @@
+"""Command-line interface: each command parses options, calls one library function, writes output.
+
+User mistakes (bad files, impossible anthropometry, unknown presets) end with a one-line message on
+stderr and exit code 2; no traceback.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Optional
+
+import typer
+
+from gaitioc.errors import GaitiocError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Inverse optimal control of human gait with musculoskeletal models.")
+model_app = typer.Typer(no_args_is_help=True, help="Model presets, scaling and OpenSim export.")
+app.add_typer(model_app, name="model")
+
+PresetOpt = typer.Option("gait11dof18musc", "--preset", help="gait9dof18musc | gait11dof18musc | gait12dof18musc")
+DescOpt = typer.Option(None, "--description", help="A model description JSON file (instead of --preset).")
+MassOpt = typer.Option(None, "--mass", help="Subject body mass (kg).")
+HeightOpt = typer.Option(None, "--height", help="Subject height (m).")
+LegOpt = typer.Option(None, "--leg-length", help="Subject leg length (m): hip joint centre to floor.")
+
+
+def resolve_model(preset: str, description: Optional[Path], mass: Optional[float], height: Optional[float],
+                  leg_length: Optional[float]):
+    """The description named by the options, scaled to the subject when anthropometry is given."""
+    from gaitioc.model import ModelDescription, load_preset
+
+    desc = ModelDescription.load(description) if description else load_preset(preset)
+    if mass is None and height is None and leg_length is None:
+        return desc
+    from gaitioc.model.pathfit import fit_paths
+    from gaitioc.model.scaling import scale
+
+    base = desc.anthropometry
+    return scale(desc, mass=mass if mass is not None else base.mass,
+                 height=height if height is not None else base.height,
+                 leg_length=leg_length, refit_paths=fit_paths)
+
+
+@model_app.command("show")
+def model_show(preset: str = PresetOpt, description: Optional[Path] = DescOpt, mass: Optional[float] = MassOpt,
+               height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt) -> None:
+    """Print a summary of a model: DoFs, muscles, contacts, total mass."""
+    from gaitioc.model.summary import summary
+
+    typer.echo(summary(resolve_model(preset, description, mass, height, leg_length)))
+
+
+@model_app.command("export")
+def model_export(out: Path = typer.Option(..., "--out", help="The .osim file to write."),
+                 preset: str = PresetOpt, description: Optional[Path] = DescOpt,
+                 mass: Optional[float] = MassOpt, height: Optional[float] = HeightOpt,
+                 leg_length: Optional[float] = LegOpt,
+                 paths: str = typer.Option("polynomial", "--paths",
+                                           help="polynomial (the smooth paths we optimise) | geometry (published path points)"),
+                 save_description: Optional[Path] = typer.Option(None, "--save-description",
+                                                                 help="Also write the (scaled) description JSON.")) -> None:
+    """Write an OpenSim .osim model built with the opensim API (in a worker process)."""
+    from gaitioc.opensim_backend.client import export_osim
+
+    if paths not in ("polynomial", "geometry"):
+        raise GaitiocError(f"--paths must be 'polynomial' or 'geometry', got '{paths}'")
+    desc = resolve_model(preset, description, mass, height, leg_length)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    export_osim(desc, str(out), paths=paths)
+    if save_description:
+        desc.save(save_description)
+    typer.echo(f"wrote {out} ({desc.name}, {desc.total_mass:.2f} kg)")
+
+
+def main(argv: Optional[list[str]] = None) -> None:
+    """Entry point: run the app, turning user errors into one line on stderr and exit code 2."""
+    try:
+        app(args=argv)
+    except GaitiocError as exc:
+        print(f"gaitioc: error: {exc}", file=sys.stderr)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

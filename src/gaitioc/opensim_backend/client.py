@@ -1,0 +1,119 @@
+"""Call the OpenSim worker in a subprocess (this module imports neither opensim nor casadi).
+
+The ``opensim`` wheel bundles a libcasadi that clashes with the ``casadi`` wheel, so everything
+OpenSim runs in ``python -m gaitioc.opensim_backend.worker IN.pkl OUT.pkl``; this module pickles
+the request, runs the worker and unpickles the answer. See :mod:`gaitioc.opensim_backend.worker`
+for the tasks and their sign conventions.
+"""
+from __future__ import annotations
+
+import os
+import pickle
+import subprocess
+import sys
+import tempfile
+from functools import lru_cache
+from pathlib import Path
+from typing import Any, Sequence
+
+import numpy as np
+
+from gaitioc.errors import WorkerError
+
+DEFAULT_TIMEOUT = 600.0
+
+
+def _env() -> dict[str, str]:
+    """The child's environment: make sure it imports the same ``gaitioc`` as this process."""
+    env = dict(os.environ)
+    src = str(Path(__file__).resolve().parents[2])
+    env["PYTHONPATH"] = src + (os.pathsep + env["PYTHONPATH"] if env.get("PYTHONPATH") else "")
+    return env
+
+
+def call(task: str, timeout: float = DEFAULT_TIMEOUT, **payload: Any) -> dict:
+    """Run one worker task and return its result dict; raise WorkerError on any failure."""
+    with tempfile.TemporaryDirectory(prefix="gaitioc-osim-") as tmp:
+        in_path, out_path = Path(tmp) / "in.pkl", Path(tmp) / "out.pkl"
+        with open(in_path, "wb") as fh:
+            pickle.dump({"task": task, **payload}, fh, protocol=pickle.HIGHEST_PROTOCOL)
+        cmd = [sys.executable, "-m", "gaitioc.opensim_backend.worker", str(in_path), str(out_path)]
+        try:
+            proc = subprocess.run(cmd, capture_output=True, text=True, timeout=timeout, env=_env())
+        except subprocess.TimeoutExpired:
+            raise WorkerError(f"OpenSim worker task '{task}' timed out after {timeout:g} s") from None
+        result = None
+        if out_path.exists():
+            try:
+                with open(out_path, "rb") as fh:
+                    result = pickle.load(fh)
+            except Exception:  # a truncated file: fall through to the stderr message
+                result = None
+    if isinstance(result, dict) and "error" in result:
+        raise WorkerError(f"OpenSim worker task '{task}' failed: {result['error']}")
+    if proc.returncode != 0 or not isinstance(result, dict):
+        lines = [ln for ln in (proc.stderr or "").strip().splitlines() if ln.strip()]
+        last = lines[-1].strip() if lines else "no output"
+        raise WorkerError(f"OpenSim worker task '{task}' exited with code {proc.returncode}: {last}")
+    return result
+
+
+@lru_cache(maxsize=1)
+def is_available() -> bool:
+    """Whether ``opensim`` imports in a subprocess (the result is cached)."""
+    try:
+        proc = subprocess.run([sys.executable, "-c", "import opensim"], capture_output=True,
+                              timeout=120, env=_env())
+    except (OSError, subprocess.TimeoutExpired):
+        return False
+    return proc.returncode == 0
+
+
+# -- convenience wrappers ----------------------------------------------------------------------
+def export_osim(desc, path: str | Path, paths: str = "polynomial", timeout: float = DEFAULT_TIMEOUT) -> Path:
+    """Write the OpenSim model of a ModelDescription (or its dict) to ``path``; return the path."""
+    data = desc if isinstance(desc, dict) else desc.to_dict()
+    out = call("export", timeout=timeout, description=data, path=str(Path(path).resolve()), paths=paths)
+    return Path(out["path"])
+
+
+def evaluate(osim: str | Path, coordinates: Sequence[str], muscles: Sequence[str], q, qdot, qddot,
+             activation, timeout: float = DEFAULT_TIMEOUT) -> dict[str, np.ndarray]:
+    """Evaluate dynamics quantities at n samples (arrays (n, nq) / (n, nm)); see the worker doc.
+
+    Returns mass_matrix (n, nq, nq), inverse_dynamics (n, nq), mt_length (n, nm),
+    mt_lengthening_speed (n, nm), moment_arm (n, nm, nq), muscle_force (n, nm),
+    passive_torque (n, n_passive), contact_force (n, n_spheres, 3), generalized_force_all (n, nq),
+    plus passive_torque_names and contact_force_names (OpenSim force names, model order).
+    """
+    nq, nm = len(coordinates), len(muscles)
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = q.shape[0]
+    qdot = np.zeros((n, nq)) if qdot is None else np.atleast_2d(np.asarray(qdot, dtype=float))
+    qddot = np.zeros((n, nq)) if qddot is None else np.atleast_2d(np.asarray(qddot, dtype=float))
+    activation = (np.zeros((n, nm)) if activation is None
+                  else np.atleast_2d(np.asarray(activation, dtype=float)).reshape(n, nm))
+    return call("evaluate", timeout=timeout, osim=str(osim), coordinates=list(coordinates),
+                muscles=list(muscles), q=q, qdot=qdot, qddot=qddot, activation=activation)
+
+
+def simulate(osim: str | Path, coordinates: Sequence[str], muscles: Sequence[str], q0, qdot0,
+             activation0, excitation, t_final: float, accuracy: float = 1e-8, report_dt: float = 0.01,
+             integrator: str = "CPodes", timeout: float = DEFAULT_TIMEOUT) -> dict[str, np.ndarray]:
+    """Forward simulation under constant muscle excitations (torque actuators at zero control).
+
+    Returns time (T,), q (T, nq), qdot (T, nq), activation (T, nm) at multiples of report_dt.
+    ``integrator``: "CPodes" (default, implicit BDF) or "RungeKuttaMerson".
+    """
+    return call("simulate", timeout=timeout, osim=str(osim), coordinates=list(coordinates),
+                muscles=list(muscles), q0=np.asarray(q0, dtype=float), qdot0=np.asarray(qdot0, dtype=float),
+                activation0=np.asarray(activation0, dtype=float), excitation=np.asarray(excitation, dtype=float),
+                t_final=float(t_final), accuracy=float(accuracy), report_dt=float(report_dt),
+                integrator=integrator)
+
+
+def path_lengths(osim: str | Path, coordinates: Sequence[str], q, muscles: Sequence[str],
+                 timeout: float = DEFAULT_TIMEOUT) -> dict[str, np.ndarray]:
+    """Muscle–tendon lengths (n, nm) and moment arms r = −∂l/∂q (n, nm, k) at q (n, k); others 0."""
+    return call("path_lengths", timeout=timeout, osim=str(osim), coordinates=list(coordinates),
+                q=np.atleast_2d(np.asarray(q, dtype=float)), muscles=list(muscles))
