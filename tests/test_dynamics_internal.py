@@ -378,6 +378,7 @@ def test_energy_conserved_in_free_fall(name):
 
 def test_missing_path_polynomial_is_reported():
     desc = ModelDescription.load(PRESETS / "gait9dof18musc.json")
+    desc.muscles[0].path_polynomial = None
     with pytest.raises(ModelError, match="path_polynomial"):
         GaitModel(desc)
     with pytest.raises(ModelError, match="tendon"):
