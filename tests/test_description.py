@@ -89,3 +89,18 @@ def test_cli_show_summarises():
     r = _cli("model", "show", "--preset", "gait11dof18musc")
     assert r.returncode == 0, r.stderr
     assert "degrees of freedom (11)" in r.stdout and "muscles (18)" in r.stdout and "62.00 kg" in r.stdout
+
+
+def test_cli_export_scaled_model_loads_in_opensim(tmp_path):
+    from gaitioc.opensim_backend import client
+
+    out = tmp_path / "model.osim"
+    r = _cli("model", "export", "--preset", "gait11dof18musc", "--mass", "70", "--height", "1.75", "--out", str(out),
+             "--save-description", str(tmp_path / "model.json"))
+    assert r.returncode == 0, r.stderr
+    desc = ModelDescription.load(tmp_path / "model.json")
+    assert abs(desc.total_mass - 70.0) < 1e-9
+    # The worker loads the printed file with opensim.Model(path).initSystem() and evaluates it.
+    res = client.evaluate(str(out), desc.coordinate_names, desc.muscle_names, [[0.0] * 11], None, None,
+                          [[0.1] * 18])
+    assert abs(res["mass_matrix"][0][1, 1] - 70.0) < 1e-9

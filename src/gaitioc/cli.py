@@ -73,6 +73,50 @@ def model_export(out: Path = typer.Option(..., "--out", help="The .osim file to 
     typer.echo(f"wrote {out} ({desc.name}, {desc.total_mass:.2f} kg)")
 
 
+@model_app.command("verify")
+def model_verify(preset: str = PresetOpt, description: Optional[Path] = DescOpt, mass: Optional[float] = MassOpt,
+                 height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt,
+                 states: int = typer.Option(50, "--states", min=1, help="Random states to compare.")) -> None:
+    """Compare our CasADi dynamics with OpenSim evaluating the exported model."""
+    from gaitioc.model.verify import compare_with_opensim
+
+    errors = compare_with_opensim(resolve_model(preset, description, mass, height, leg_length), n=states)
+    for name, err in errors.items():
+        typer.echo(f"{name:<24} max relative difference {err:.2e}")
+
+
+@app.command("demo")
+def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder.")) -> None:
+    """Show what gaitioc does today on its embedded default: the thesis's synthetic subject.
+
+    Scales gait11dof18musc to 64.9 kg, 1.71 m, leg 0.87 m (thesis Ch. 4.3.1), refits its muscle
+    paths, exports it to OpenSim and checks our dynamics against OpenSim on random states.
+    """
+    import json
+    import time
+
+    from gaitioc.model.summary import summary
+    from gaitioc.model.verify import compare_with_opensim
+    from gaitioc.opensim_backend.client import export_osim
+
+    t0 = time.perf_counter()
+    desc = resolve_model("gait11dof18musc", None, 64.9, 1.71, 0.87)
+    typer.echo(summary(desc))
+    out.mkdir(parents=True, exist_ok=True)
+    export_osim(desc, str(out / "model.osim"))
+    desc.save(out / "model.json")
+    errors = compare_with_opensim(desc, n=50)
+    typer.echo("CasADi dynamics vs OpenSim 4.6 on 50 random states (max relative difference):")
+    for name, err in errors.items():
+        typer.echo(f"  {name:<24} {err:.2e}")
+    summary_path = out / "summary.json"
+    tmp = summary_path.with_suffix(".tmp")
+    tmp.write_text(json.dumps({"model": desc.name, "total_mass": desc.total_mass, "oracle_max_rel_diff": errors,
+                               "wall_time_s": time.perf_counter() - t0}, indent=1))
+    tmp.replace(summary_path)
+    typer.echo(f"wrote {out}/model.osim, model.json, summary.json")
+
+
 def main(argv: Optional[list[str]] = None) -> None:
     """Entry point: run the app, turning user errors into one line on stderr and exit code 2."""
     try:
