@@ -117,3 +117,89 @@ def path_lengths(osim: str | Path, coordinates: Sequence[str], q, muscles: Seque
     """Muscle–tendon lengths (n, nm) and moment arms r = −∂l/∂q (n, nm, k) at q (n, k); others 0."""
     return call("path_lengths", timeout=timeout, osim=str(osim), coordinates=list(coordinates),
                 q=np.atleast_2d(np.asarray(q, dtype=float)), muscles=list(muscles))
+
+
+# -- OpenSim Moco baseline ---------------------------------------------------------------------
+MOCO_TIMEOUT = 3600.0
+
+
+def _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, tolerance,
+                 constraint_tolerance, transcription, symmetry, guess_states_sto, coordinates,
+                 verbosity) -> dict:
+    Path(out_dir).mkdir(parents=True, exist_ok=True)
+    return dict(osim=str(Path(osim).resolve()), speed=float(speed),
+                half_stride_time=float(half_stride_time), nodes=int(nodes),
+                out_dir=str(Path(out_dir).resolve()), max_iterations=int(max_iterations),
+                tolerance=float(tolerance),
+                constraint_tolerance=None if constraint_tolerance is None else float(constraint_tolerance),
+                transcription=transcription, symmetry=bool(symmetry),
+                guess_states_sto=None if guess_states_sto is None else str(Path(guess_states_sto).resolve()),
+                coordinates=None if coordinates is None else list(coordinates), verbosity=int(verbosity))
+
+
+def moco_predict(osim: str | Path, speed: float, half_stride_time: float, nodes: int,
+                 out_dir: str | Path, effort_weight: float = 10.0, effort_exponent: int = 3,
+                 symmetry: bool = True, guess_states_sto: str | Path | None = None,
+                 max_iterations: int = 1000, tolerance: float = 1e-4,
+                 constraint_tolerance: float | None = None, transcription: str | None = None,
+                 coordinates: Sequence[str] | None = None, verbosity: int = 0,
+                 timeout: float = MOCO_TIMEOUT) -> dict:
+    """Moco predictive half-stride walking (effort^exponent / distance at ``speed``, time fixed to
+    ``half_stride_time``, symmetry and average-speed endpoint constraints; see
+    :mod:`gaitioc.opensim_backend.moco`). ``nodes``: mesh intervals; ``transcription``:
+    None (Moco default, hermite-simpson) or "trapezoidal"; ``constraint_tolerance`` defaults to
+    ``tolerance``.
+
+    Returns wall_s (``study.solve()`` only), solver_duration_s, iterations, success, status,
+    objective, states_sto (the written solution), time (n,), coordinates, q (n, k), qdot (n, k),
+    muscles, activation (n, nm), excitation (n, nm), symmetry_state_pairs, symmetry_control_pairs.
+    """
+    payload = _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, tolerance,
+                           constraint_tolerance, transcription, symmetry, guess_states_sto,
+                           coordinates, verbosity)
+    return call("moco_predict", timeout=timeout, effort_weight=float(effort_weight),
+                effort_exponent=int(effort_exponent), **payload)
+
+
+def moco_track(osim: str | Path, speed: float, half_stride_time: float, nodes: int,
+               out_dir: str | Path, reference, tracking_weight: float = 10.0,
+               effort_weight: float = 0.1, effort_exponent: int = 2, symmetry: bool = True,
+               guess_states_sto: str | Path | None = None, guess_from_reference: bool = True,
+               max_iterations: int = 1000, tolerance: float = 1e-4,
+               constraint_tolerance: float | None = None, transcription: str | None = None,
+               coordinates: Sequence[str] | None = None, verbosity: int = 0,
+               timeout: float = MOCO_TIMEOUT) -> dict:
+    """Moco tracking half-stride walking: MocoStateTrackingGoal on coordinate values (weight
+    ``tracking_weight``) + MocoControlGoal (``effort_weight``, exponent ``effort_exponent``), with
+    the bounds, symmetry and speed constraints of :func:`moco_predict`.
+
+    ``reference``: a .sto path (coordinate ``/value`` columns used) or a dict
+    {time (n,), coordinates [k], q (n, k)}. Without ``guess_states_sto`` the reference (values and
+    finite-difference speeds) is the initial guess unless ``guess_from_reference`` is False.
+    Returns the fields of :func:`moco_predict`.
+    """
+    payload = _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, tolerance,
+                           constraint_tolerance, transcription, symmetry, guess_states_sto,
+                           coordinates, verbosity)
+    if isinstance(reference, (str, Path)):
+        ref = str(Path(reference).resolve())
+    else:
+        ref = {"time": np.asarray(reference["time"], dtype=float),
+               "coordinates": list(reference["coordinates"]),
+               "q": np.asarray(reference["q"], dtype=float)}
+    return call("moco_track", timeout=timeout, reference=ref, tracking_weight=float(tracking_weight),
+                effort_weight=float(effort_weight), effort_exponent=int(effort_exponent),
+                guess_from_reference=bool(guess_from_reference), **payload)
+
+
+def moco_guess_from_arrays(osim: str | Path, path: str | Path, time, coordinates: Sequence[str], q,
+                           qdot=None, muscles: Sequence[str] = (), activation=None,
+                           timeout: float = DEFAULT_TIMEOUT) -> Path:
+    """Write a Moco states .sto (coordinate values/speeds, muscle activations) from arrays;
+    ``qdot`` defaults to finite differences of ``q``. Returns the path."""
+    out = call("moco_guess_from_arrays", timeout=timeout, osim=str(Path(osim).resolve()),
+               path=str(Path(path).resolve()), time=np.asarray(time, dtype=float),
+               coordinates=list(coordinates), q=np.asarray(q, dtype=float),
+               qdot=None if qdot is None else np.asarray(qdot, dtype=float), muscles=list(muscles),
+               activation=None if activation is None else np.asarray(activation, dtype=float))
+    return Path(out["path"])

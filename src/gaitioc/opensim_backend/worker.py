@@ -13,6 +13,12 @@ Tasks (see :mod:`gaitioc.opensim_backend.client` for the calling side):
 ``simulate``     {osim, coordinates, muscles, q0, qdot0, activation0, excitation, t_final,
                   accuracy, report_dt} -> {"time", "q", "qdot", "activation"}
 ``path_lengths`` {osim, coordinates, q, muscles} -> {"length", "moment_arm"}
+``moco_predict`` {osim, speed, half_stride_time, nodes, out_dir, effort_weight, effort_exponent,
+                  symmetry, guess_states_sto, max_iterations, tolerance, ...} -> solution dict
+``moco_track``   {osim, speed, half_stride_time, nodes, out_dir, reference, tracking_weight,
+                  effort_weight, ...} -> solution dict (see :mod:`.moco`)
+``moco_guess_from_arrays`` {osim, path, time, coordinates, q, qdot, muscles, activation}
+                  -> {"path", "columns"} (a states .sto usable as a Moco guess)
 
 Conventions (all arrays in the caller's coordinate / muscle order):
 
@@ -295,11 +301,33 @@ def task_path_lengths(osim_path, coordinates, q, muscles):
     return {"length": length, "moment_arm": arm}
 
 
+def task_moco_predict(osim_path, **kwargs):
+    from gaitioc.opensim_backend import moco
+
+    return moco.predict(osim_path, **kwargs)
+
+
+def task_moco_track(osim_path, **kwargs):
+    from gaitioc.opensim_backend import moco
+
+    return moco.track(osim_path, **kwargs)
+
+
+def task_moco_guess_from_arrays(osim_path, path, time, coordinates, q, qdot=None, muscles=(),
+                                activation=None):
+    from gaitioc.opensim_backend import moco
+
+    return moco.write_states_sto(osim_path, path, time, coordinates, q, qdot, muscles, activation)
+
+
 TASKS = {
     "export": task_export,
     "evaluate": task_evaluate,
     "simulate": task_simulate,
     "path_lengths": task_path_lengths,
+    "moco_predict": task_moco_predict,
+    "moco_track": task_moco_track,
+    "moco_guess_from_arrays": task_moco_guess_from_arrays,
 }
 
 

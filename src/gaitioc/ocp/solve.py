@@ -1,0 +1,109 @@
+"""``predict`` and ``track``: the two collocation problems every other part of gaitioc solves.
+
+Both build (or reuse) a :class:`GaitProblem`, start from a warm start (a previous Solution), a
+reference, or the built-in walking guess, and return a :class:`Solution` whose ``success`` says
+whether IPOPT converged — a failure is reported, never passed off as a solution.
+"""
+from __future__ import annotations
+
+from functools import lru_cache
+from typing import Mapping, Optional, Sequence
+
+import numpy as np
+
+from gaitioc.model.description import ModelDescription
+from gaitioc.model.dynamics import GaitModel
+from gaitioc.ocp.guess import walking_guess
+from gaitioc.ocp.problem import GaitProblem, Guess
+from gaitioc.ocp.reference import Reference
+from gaitioc.ocp.solution import Solution
+from gaitioc.ocp.task import GaitTask
+from gaitioc.ocp.terms import FIXED, TRACKING, TUNABLE
+
+INNER_TERMS = FIXED + TUNABLE
+
+
+def inner_terms(model: GaitModel) -> tuple[str, ...]:
+    """The terms of J_inner (eq. 4.1), plus the lumbar torque term of eq. 4.13 when the model has one."""
+    return INNER_TERMS + (("torso_effort",) if model.n_actuators else ())
+
+
+@lru_cache(maxsize=8)
+def _model(desc_json: str, tendon: str) -> GaitModel:
+    import json
+
+    return GaitModel(ModelDescription.from_dict(json.loads(desc_json)), tendon=tendon)
+
+
+def gait_model(desc: ModelDescription | GaitModel) -> GaitModel:
+    """A GaitModel for a description (cached: building one costs ~0.1 s)."""
+    if isinstance(desc, GaitModel):
+        return desc
+    import json
+
+    return _model(json.dumps(desc.to_dict(), sort_keys=True), "rigid")
+
+
+_problems: dict[tuple, GaitProblem] = {}
+
+
+def gait_problem(model: GaitModel, task: GaitTask, terms: Sequence[str],
+                 tracked: Optional[Sequence[str]] = None) -> GaitProblem:
+    """A (cached) GaitProblem: the NLP is built once per model, task and term set."""
+    key = (id(model), repr(task.to_dict()), tuple(terms), tuple(tracked) if tracked is not None else None)
+    if key not in _problems:
+        if len(_problems) > 16:
+            _problems.clear()
+        _problems[key] = GaitProblem(model, task, terms, tracked_coordinates=tracked)
+    return _problems[key]
+
+
+def _initial_guess(model: GaitModel, task: GaitTask, guess, reference: Optional[Reference]) -> Guess:
+    if isinstance(guess, Guess):
+        return guess
+    if isinstance(guess, Solution):
+        return Guess.from_solution(guess)
+    T = task.half_cycle_time or float(np.mean(task.half_cycle_bounds))
+    return walking_guess(model, task.speed, T)
+
+
+def predict(model: ModelDescription | GaitModel, task: GaitTask, weights: Mapping[str, float],
+            guess: Optional[Solution | Guess] = None, terms: Optional[Sequence[str]] = None,
+            ipopt: Optional[Mapping] = None) -> Solution:
+    """Predictive simulation: minimise J_inner(ω) = Σ ω_i C_i over a half gait cycle."""
+    model = gait_model(model)
+    terms = tuple(terms) if terms is not None else inner_terms(model)
+    problem = gait_problem(model, task, terms)
+    return problem.solve(dict(weights), _initial_guess(model, task, guess, None), ipopt=ipopt)
+
+
+def track(model: ModelDescription | GaitModel, task: GaitTask, weights: Mapping[str, float],
+          reference: Reference, guess: Optional[Solution | Guess] = None,
+          terms: Optional[Sequence[str]] = None, ipopt: Optional[Mapping] = None) -> Solution:
+    """Tracking simulation Ĵ_t = J_inner(ω) + tracking (eq. 4.9–4.10) of ``reference``.
+
+    ``terms`` defaults to J_inner's terms plus kinematic and GRF tracking; pass
+    ``("control", "track_kinematics", "track_grf")`` for the reference-making problem J_t (eq. 4.11).
+    Tracked kinematics are the reference's coordinates that the model has (pelvis_tx excluded).
+    """
+    model = gait_model(model)
+    terms = tuple(terms) if terms is not None else inner_terms(model) + TRACKING
+    tracked = tuple(n for n in model.coordinate_names if n in reference.coordinates and n != "pelvis_tx")
+    problem = gait_problem(model, task, terms, tracked)
+    weights = {k: v for k, v in weights.items() if k in problem.term_names}
+    if guess is None:
+        guess = _guess_from_reference(model, task, reference)
+    return problem.solve(weights, _initial_guess(model, task, guess, reference), reference=reference, ipopt=ipopt)
+
+
+def _guess_from_reference(model: GaitModel, task: GaitTask, reference: Reference) -> Guess:
+    """The walking guess with the reference's joint angles where it has them."""
+    T = task.half_cycle_time or float(np.clip(reference.duration, *task.half_cycle_bounds))
+    g = walking_guess(model, task.speed, T)
+    tt = reference.time - reference.time[0]
+    for j, name in enumerate(model.coordinate_names):
+        if name in reference.coordinates and name != "pelvis_tx":
+            g.q[:, j] = np.interp(g.time, tt, reference.coordinates[name])
+            g.qdot[:, j] = np.gradient(g.q[:, j], g.time)
+            g.qddot[:, j] = np.gradient(g.qdot[:, j], g.time)
+    return g
