@@ -85,6 +85,83 @@ def model_verify(preset: str = PresetOpt, description: Optional[Path] = DescOpt,
         typer.echo(f"{name:<24} max relative difference {err:.2e}")
 
 
+def _write_solution(sol, model, out: Path, full_cycle: bool) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    sol.save(out)
+    if full_cycle and sol.success:
+        sol.full_cycle().save(out / "full_cycle")
+    if sol.success:
+        from gaitioc.analysis.gait import gait_checks
+
+        checks = gait_checks(sol, model)
+        typer.echo(f"{sol.status}: {sol.iterations} iterations, {sol.solve_time_s:.2f} s, objective {sol.objective:.4g}")
+        typer.echo("cost vector: " + ", ".join(f"{k}={v:.4g}" for k, v in sol.cost_vector.items()))
+        typer.echo(f"stance r/l {checks.stance_fraction['r']:.2f}/{checks.stance_fraction['l']:.2f} of the cycle, "
+                   f"peak vertical GRF {checks.peak_vertical_grf_bw:.2f} BW, walking: {checks.is_walking()}")
+        typer.echo(f"wrote {out}")
+    else:
+        typer.echo(f"gaitioc: solver failed: {sol.message} (after {sol.iterations} iterations, max constraint "
+                   f"violation {sol.max_constraint_violation:.2e}); {out}/summary.json records it", err=True)
+        raise typer.Exit(1)
+
+
+def _task(speed: float, stride_time: Optional[float], nodes: int, scheme: str):
+    from gaitioc.ocp.task import GaitTask
+
+    return GaitTask(speed=speed, stride_time=stride_time, nodes=nodes, scheme=scheme).validate()
+
+
+SpeedOpt = typer.Option(..., "--speed", help="Average walking speed (m/s).")
+StrideOpt = typer.Option(1.0, "--stride-time", help="Stride time (s); the problem covers half of it.")
+NodesOpt = typer.Option(15, "--nodes", help="Mesh intervals over the half cycle.")
+SchemeOpt = typer.Option("trapezoidal", "--scheme", help="trapezoidal | hermite-simpson")
+WeightsOpt = typer.Option("torso=0.5,com_acc=0.5,slide=0.5,stability=0.5", "--weights",
+                          help="Cost weights name=value,... (effort and passive default to 1).")
+OutOpt = typer.Option(..., "--out", help="Output folder.")
+FullOpt = typer.Option(False, "--full-cycle", help="Also write the mirrored full gait cycle.")
+
+
+@app.command("predict")
+def predict_cmd(speed: float = SpeedOpt, stride_time: float = StrideOpt, nodes: int = NodesOpt,
+                scheme: str = SchemeOpt, weights: str = WeightsOpt, out: Path = OutOpt,
+                preset: str = PresetOpt, description: Optional[Path] = DescOpt, mass: Optional[float] = MassOpt,
+                height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt,
+                full_cycle: bool = FullOpt) -> None:
+    """Predict a half gait cycle by direct collocation (eq. 4.1 with the given weights)."""
+    from gaitioc.ocp.solve import gait_model, predict
+    from gaitioc.ocp.terms import default_weights, parse_weights
+
+    task = _task(speed, stride_time, nodes, scheme)
+    w = default_weights(**parse_weights(weights))
+    model = gait_model(resolve_model(preset, description, mass, height, leg_length))
+    _write_solution(predict(model, task, w), model, out, full_cycle)
+
+
+@app.command("track")
+def track_cmd(reference: list[Path] = typer.Option(..., "--reference",
+                                                    help="Coordinates .sto/.mot, then a GRF .sto/.mot (repeat the option)."),
+              speed: float = SpeedOpt, stride_time: float = StrideOpt, nodes: int = NodesOpt,
+              scheme: str = SchemeOpt, weights: str = WeightsOpt, out: Path = OutOpt,
+              preset: str = PresetOpt, description: Optional[Path] = DescOpt, mass: Optional[float] = MassOpt,
+              height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt,
+              full_cycle: bool = FullOpt) -> None:
+    """Track reference joint angles and GRF (eq. 4.9-4.10) over a half gait cycle."""
+    from gaitioc.ocp.reference import Reference
+    from gaitioc.ocp.solve import gait_model, track
+    from gaitioc.ocp.terms import default_weights, parse_weights
+
+    if len(reference) not in (1, 2):
+        raise GaitiocError("--reference takes a coordinates file and optionally a GRF file")
+    for f in reference:
+        if not f.is_file():
+            raise GaitiocError(f"reference file not found: {f}")
+    ref = Reference.from_files(reference[0], reference[1] if len(reference) > 1 else None)
+    task = _task(speed, stride_time, nodes, scheme)
+    w = default_weights(**parse_weights(weights))
+    model = gait_model(resolve_model(preset, description, mass, height, leg_length))
+    _write_solution(track(model, task, w, ref), model, out, full_cycle)
+
+
 @app.command("demo")
 def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder.")) -> None:
     """Show what gaitioc does today on its embedded default: the thesis's synthetic subject.

@@ -30,7 +30,7 @@ from gaitioc.ocp.terms import G, CostTerm, Node, make_terms
 
 QDOT_BOUND = 20.0  # rad/s (and m/s for translations)
 QDDOT_BOUND = 500.0  # rad/s²
-IPOPT_DEFAULTS = {"tol": 1e-6, "constr_viol_tol": 1e-7, "acceptable_tol": 1e-4, "max_iter": 3000,
+IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
                   "print_level": 0, "linear_solver": "mumps", "mu_strategy": "adaptive"}
 
 
@@ -193,8 +193,12 @@ class GaitProblem:
         self._g_names = g_names
 
         integrands = self._node_function().map(P)(Q, QD, QDD, A, E, EA, KREF, FREF)
-        C = ca.mtimes(integrands, ca.DM(quad)) * T / distance
-        J = ca.dot(W, C)
+        # The objective divides by v·T, which equals the distance walked d at every feasible point
+        # (speed constraint) and keeps J separable over the mesh (a sparser Hessian); the reported
+        # cost vector divides by the distance itself.
+        integral = ca.mtimes(integrands, ca.DM(quad)) * T
+        C = integral / distance
+        J = ca.dot(W, integral) / (task.speed * T)
 
         nlp = {"x": x, "p": p, "f": J, "g": ca.vertcat(*g)}
         self._cost_vector = ca.Function("cost_vector", [x, p], [C])

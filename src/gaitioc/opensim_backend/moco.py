@@ -31,7 +31,10 @@ from pathlib import Path
 import numpy as np
 import opensim as osim
 
+osim.Logger.removeFileSink()  # no opensim.log in the caller's directory
+
 DEG = math.pi / 180.0
+STOP_FILE_PREFIX = "delete_this_to_stop_optimization_"
 
 # Coordinate-name stem -> bounds (rad); matched on the name without its _r/_l suffix.
 ANGLE_BOUNDS = {
@@ -98,7 +101,7 @@ class _Info:
 
 
 def _load_model(osim_path: str):
-    processor = osim.ModelProcessor(str(osim_path))
+    processor = osim.ModelProcessor(str(Path(osim_path).resolve()))
     model = processor.process()
     return processor, model
 
@@ -344,12 +347,24 @@ def _result(solution: osim.MocoSolution, wall: float, info: _Info, coordinates, 
     }
 
 
-def _solve(study, solver, guess_states_sto):
+def _solve(study, solver, guess_states_sto, out_dir: Path):
+    """Solve with ``out_dir`` as the working directory: Moco (verbosity > 0) drops a
+    ``delete_this_to_stop_optimization_*.txt`` file there, removed after the solve."""
     if guess_states_sto:
-        _apply_guess(solver, str(guess_states_sto))
-    t0 = time.perf_counter()
-    solution = study.solve()
-    return solution, time.perf_counter() - t0
+        _apply_guess(solver, str(Path(guess_states_sto).resolve()))
+    out_dir.mkdir(parents=True, exist_ok=True)
+    before = set(out_dir.glob(STOP_FILE_PREFIX + "*"))
+    cwd = os.getcwd()
+    os.chdir(out_dir)
+    try:
+        t0 = time.perf_counter()
+        solution = study.solve()
+        wall = time.perf_counter() - t0
+    finally:
+        os.chdir(cwd)
+        for f in set(out_dir.glob(STOP_FILE_PREFIX + "*")) - before:
+            f.unlink(missing_ok=True)
+    return solution, wall
 
 
 def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, out_dir: str,
@@ -374,8 +389,9 @@ def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, o
     solver = _configure_solver(study, nodes, transcription, max_iterations, tolerance,
                                tolerance if constraint_tolerance is None else constraint_tolerance,
                                verbosity)
-    solution, wall = _solve(study, solver, guess_states_sto)
-    out = Path(out_dir) / f"{name}_solution.sto"
+    out_dir = Path(out_dir).resolve()
+    solution, wall = _solve(study, solver, guess_states_sto, out_dir)
+    out = out_dir / f"{name}_solution.sto"
     return _result(solution, wall, info, coordinates, out, pairs)
 
 
@@ -407,11 +423,11 @@ def track(osim_path: str, speed: float, half_stride_time: float, nodes: int, out
                                tolerance if constraint_tolerance is None else constraint_tolerance,
                                verbosity)
     guess_path = guess_states_sto
-    out_dir_p = Path(out_dir)
+    out_dir_p = Path(out_dir).resolve()
     if guess_path is None and guess_from_reference:
         out_dir_p.mkdir(parents=True, exist_ok=True)
         guess_path = out_dir_p / f"{name}_reference_guess.sto"
         _write_guess_from_reference(ref, guess_path)
-    solution, wall = _solve(study, solver, guess_path)
+    solution, wall = _solve(study, solver, guess_path, out_dir_p)
     out = out_dir_p / f"{name}_solution.sto"
     return _result(solution, wall, info, coordinates, out, pairs)

@@ -1,0 +1,118 @@
+"""Collocation of a half gait cycle, checked independently of the transcription.
+
+- symmetry and average speed are recomputed from the returned trajectories;
+- the cost terms are recomputed by NumPy post-processing (trapezoidal quadrature, eq. 4.2 scaling);
+- a solver failure is reported as such, and the CLI exits 1 without presenting trajectories.
+"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from gaitioc.model import load_preset
+from gaitioc.model.mirror import mirror_permutation
+from gaitioc.ocp.solve import gait_model, predict, track
+from gaitioc.ocp.reference import Reference
+from gaitioc.ocp.task import GaitTask
+from gaitioc.ocp.terms import G
+
+WEIGHTS = {"effort": 1.0, "passive": 1.0, "torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
+TASK = GaitTask(speed=1.2, stride_time=1.0, nodes=15)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return gait_model(load_preset("gait11dof18musc"))
+
+
+@pytest.fixture(scope="module")
+def solution(model):
+    sol = predict(model, TASK, WEIGHTS)
+    assert sol.success, sol.message
+    return sol
+
+
+def test_symmetry_and_speed_hold(model, solution):
+    s = solution
+    names = s.coordinate_names
+    perm = mirror_permutation(names)
+    keep = [i for i, n in enumerate(names) if n != "pelvis_tx"]
+    assert np.max(np.abs(s.q[-1, perm][keep] - s.q[0, keep])) < 1e-6
+    assert np.max(np.abs(s.qdot[-1, perm][keep] - s.qdot[0, keep])) < 1e-6
+    mperm = mirror_permutation(s.muscle_names)
+    assert np.max(np.abs(s.activation[-1, mperm] - s.activation[0])) < 1e-6
+    tx = names.index("pelvis_tx")
+    assert abs((s.q[-1, tx] - s.q[0, tx]) / (s.time[-1] - s.time[0]) - TASK.speed) < 1e-6
+    assert abs(s.time[-1] - 0.5 * TASK.stride_time) < 1e-12
+    assert s.max_constraint_violation < 1e-6
+
+
+def _trapz(y, t):
+    return float(np.sum(0.5 * (y[1:] + y[:-1]) * np.diff(t)))
+
+
+def test_cost_terms_recomputed_independently(model, solution):
+    s, desc = solution, model.desc
+    m, leg = desc.total_mass, desc.anthropometry.leg_length
+    t = s.time
+    names = s.coordinate_names
+    d = s.q[-1, names.index("pelvis_tx")] - s.q[0, names.index("pelvis_tx")]
+    c = {"effort": 10.0 * np.mean(s.excitation**3, axis=1)}
+    # passive torques from the description's formula (double exponential at hip, knee, ankle)
+    tau = np.zeros(len(t))
+    for pt in desc.passive_torques:
+        if pt.kind != "double_exponential":
+            continue
+        q = s.q[:, names.index(pt.coordinate)]
+        qd = s.qdot[:, names.index(pt.coordinate)]
+        k1, k2, k3, k4 = pt.k
+        th1, th2 = pt.theta
+        value = k1 * np.exp(k2 * (q - th2)) + k3 * np.exp(k4 * (q - th1)) - pt.damping * qd
+        tau += (value / (m * G * leg)) ** 2
+    c["passive"] = 1e-2 * tau
+    # torso welded to the pelvis in this preset: its angle is the pelvis tilt
+    c["torso"] = 10.0 * s.q[:, names.index("pelvis_tilt")] ** 2
+    com_a = np.stack([np.asarray(model.com(q, v, a)[2]).ravel() for q, v, a in zip(s.q, s.qdot, s.qddot)])
+    c["com_acc"] = np.sum((com_a / G) ** 2, axis=1)
+    feet = [model.foot_kinematics(q, v) for q, v in zip(s.q, s.qdot)]
+    v_r = np.array([float(f[1][0]) for f in feet])
+    v_l = np.array([float(f[3][0]) for f in feet])
+    c["slide"] = 1e2 * ((s.grf["r"][:, 1] / (m * G) * v_r / np.sqrt(leg * G)) ** 2
+                        + (s.grf["l"][:, 1] / (m * G) * v_l / np.sqrt(leg * G)) ** 2)
+    com_x = np.array([float(model.com(q, v, a)[0][0]) for q, v, a in zip(s.q, s.qdot, s.qddot)])
+    bos = np.array([float(model.bos_midpoint(q, v)[0]) for q, v in zip(s.q, s.qdot)])
+    c["stability"] = 10.0 * ((com_x - bos) / leg) ** 2
+    for name, integrand in c.items():
+        expected = _trapz(integrand, t) / d
+        assert s.cost_vector[name] == pytest.approx(expected, rel=1e-6, abs=1e-12), name
+    assert s.objective == pytest.approx(sum(WEIGHTS[k] * v for k, v in s.cost_vector.items()), rel=1e-6)
+
+
+def test_tracking_a_prediction_recovers_it(model, solution):
+    ref = Reference.from_solution(solution)
+    tr = track(model, TASK, WEIGHTS, ref, guess=solution)
+    assert tr.success, tr.message
+    joints = [i for i, n in enumerate(tr.coordinate_names) if n.startswith(("hip", "knee", "ankle"))]
+    rmse = np.degrees(np.sqrt(np.mean((tr.q[:, joints] - solution.q[:, joints]) ** 2)))
+    assert rmse < 1.0
+
+
+def test_infeasible_task_is_reported_not_passed_off(model):
+    sol = predict(model, GaitTask(speed=5.0, stride_time=1.0, nodes=15), WEIGHTS, ipopt={"max_iter": 150})
+    assert not sol.success
+    assert sol.status != "Solve_Succeeded" and sol.message
+
+
+def test_cli_predict_failure_exits_1_without_trajectories(tmp_path):
+    out = tmp_path / "run"
+    r = subprocess.run([sys.executable, "-m", "gaitioc.cli", "predict", "--preset", "gait9dof18musc", "--speed", "5",
+                        "--stride-time", "1.0", "--nodes", "6", "--out", str(out)], capture_output=True, text=True)
+    assert r.returncode == 1, r.stdout + r.stderr
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["success"] is False and summary["status"] != "Solve_Succeeded"
+    assert not (out / "states.sto").exists()
+    assert "solver failed" in r.stderr and "Traceback" not in r.stderr
