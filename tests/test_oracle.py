@@ -10,7 +10,8 @@ loaded — and compare every term of the equations of motion. Tolerances:
 - fitted polynomial paths against OpenSim's published geometric paths: ≤ 3 mm length error over
   the whole coordinate ranges; moment-arm error ≤ 30 mm there and ≤ 5 mm within the gait bounds;
 - a 0.3 s drop onto the floor, our explicit dynamics (SciPy Radau) against OpenSim's Manager
-  (CPodes): joint angles within 2e-3 rad, pelvis position within 1 mm.
+  (CPodes), both at tolerance 1e-9: joint angles within 1e-6 rad, pelvis position within 1e-6 m
+  (observed: ≤ 3.3e-9 rad and ≤ 1.6e-10 m).
 """
 from __future__ import annotations
 
@@ -181,7 +182,7 @@ def drop_initial_state(desc, model):
     return q0
 
 
-@pytest.mark.parametrize("name", ["gait9dof18musc", "gait12dof18musc"])
+@pytest.mark.parametrize("name", PRESETS)
 def test_drop_onto_the_floor_matches_opensim_manager(tmp_path, name):
     desc = load_preset(name)
     model = GaitModel(desc)
@@ -203,7 +204,7 @@ def test_drop_onto_the_floor_matches_opensim_manager(tmp_path, name):
     q_ours = sol.y[: model.nq].T
     rot = [i for i, c in enumerate(desc.coordinates) if c.kind == "rotational"]
     trans = [i for i, c in enumerate(desc.coordinates) if c.kind == "translational"]
-    assert np.max(np.abs(q_ours[:, rot] - ref["q"][:, rot])) < 2e-3
-    assert np.max(np.abs(q_ours[:, trans] - ref["q"][:, trans])) < 1e-3
+    assert np.max(np.abs(q_ours[:, rot] - ref["q"][:, rot])) < 1e-6
+    assert np.max(np.abs(q_ours[:, trans] - ref["q"][:, trans])) < 1e-6
     ty = model.coordinate_names.index("pelvis_ty")
     assert ref["q"][-1, ty] < q0[ty] - 0.02, "the model fell onto the floor"
