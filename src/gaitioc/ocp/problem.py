@@ -127,132 +127,194 @@ class GaitProblem:
                 lo[i], hi[i] = c.range
         return lo, hi
 
+    def _point_function(self) -> ca.Function:
+        """Everything nonlinear at one point: cost integrands, scaled residual, activation rates."""
+        m = self.model
+        nq, nm, na = m.nq, m.nm, m.n_actuators
+        z = ca.SX.sym("z", self.nz)
+        q, qd, qdd = z[:nq], z[nq:2 * nq], z[2 * nq:3 * nq]
+        a, e, ea = z[3 * nq:3 * nq + nm], z[3 * nq + nm:3 * nq + 2 * nm], z[3 * nq + 2 * nm:]
+        kref = ca.SX.sym("kref", len(self.tracked))
+        fref = ca.SX.sym("fref", 4)
+        integrands = self._node_function()(q, qd, qdd, a, e, ea, kref, fref)
+        residual = m.implicit_residual(q, qd, qdd, a, ea) / (self.mass * G * self.leg_length)
+        adot = m.activation_dot(e, a)
+        return ca.Function("point", [z, kref, fref], [ca.vertcat(integrands, residual, adot)])
+
     def _build(self) -> None:
         m, task = self.model, self.task
         nq, nm, na = m.nq, m.nm, m.n_actuators
+        self.nz = nz = 3 * nq + 2 * nm + na
         frac = self._point_fractions()
         P = len(frac)
-        self.fractions = frac
+        self.fractions, self.n_points = frac, P
         hs = task.scheme == "hermite-simpson"
-        Q, QD, QDD = (ca.MX.sym(n, nq, P) for n in ("Q", "QD", "QDD"))
-        A, E = ca.MX.sym("A", nm, P), ca.MX.sym("E", nm, P)
-        EA = ca.MX.sym("EA", na, P)
-        free_time = task.stride_time is None
-        T = ca.MX.sym("T") if free_time else ca.MX(task.half_cycle_time)
-        n_terms = len(self.terms)
-        W = ca.MX.sym("W", n_terms)
-        KREF = ca.MX.sym("KREF", len(self.tracked), P)
-        FREF = ca.MX.sym("FREF", 4, P)
+        self.free_time = free_time = task.stride_time is None
+        nt, nk = len(self.terms), len(self.tracked)
+        nx = nz * P + (1 if free_time else 0)
+        x = ca.MX.sym("x", nx)
+        p = ca.MX.sym("p", nt + nk * P + 4 * P)
+        Z = ca.reshape(x[:nz * P], nz, P)
+        T = x[-1] if free_time else ca.MX(task.half_cycle_time)
+        W = p[:nt]
+        KREF = ca.reshape(p[nt:nt + nk * P], nk, P)
+        FREF = ca.reshape(p[nt + nk * P:], 4, P)
+        point = self._point_function()
+        nphi = point.size1_out(0)
+        PHI = point.map(P)(Z, KREF, FREF)
+        f, g = self._assemble(Z, PHI, T, W)
+        nlp = {"x": x, "p": p, "f": f, "g": g}
+        self._nlp = nlp
+        self._cost_vector = ca.Function("cost_vector", [x, p], [self._cost(Z, PHI, T)])
+        opts: dict = {"print_time": False, "ipopt": dict(IPOPT_DEFAULTS)}
+        if free_time:
+            opts["expand"] = True  # the time variable couples every point: let CasADi do the Hessian
+        else:
+            opts["hess_lag"] = self._hessian_of_lagrangian(x, p, Z, T, W, KREF, FREF, point, nphi)
+            opts["jac_g"] = self._constraint_jacobian(x, p, Z, T, W, KREF, FREF, point, nphi, g)
+        self._nlp_opts = opts
+        self._solver = ca.nlpsol("gait", "ipopt", nlp, opts)
+        self._bounds_x()
+        self.ng = int(g.numel())
 
-        blocks = [Q, QD, A, E, EA, QDD]
-        x_parts = [ca.vec(b) for b in blocks] + ([T] if free_time else [])
-        x = ca.vertcat(*x_parts)
-        p = ca.vertcat(W, ca.vec(KREF), ca.vec(FREF))
-        self._layout = [(b.shape) for b in blocks]
+    def _split(self, Z):
+        nq, nm = self.model.nq, self.model.nm
+        return (Z[:nq, :], Z[nq:2 * nq, :], Z[2 * nq:3 * nq, :], Z[3 * nq:3 * nq + nm, :],
+                Z[3 * nq + nm:3 * nq + 2 * nm, :], Z[3 * nq + 2 * nm:, :])
 
-        scale_tau = self.mass * G * self.leg_length
-        g, g_names = [], []
-        residual = m.implicit_residual.map(P)(Q, QD, QDD, A, EA) / scale_tau
-        g.append(ca.vec(residual)); g_names.append(("dynamics", residual.numel()))
-        adot = m.activation_dot.map(P)(E, A)
-        n_int = task.nodes
+    def _quadrature(self) -> np.ndarray:
+        n, P = self.task.nodes, self.n_points
+        if self.task.scheme == "trapezoidal":
+            w = np.full(P, 1.0)
+            w[0] = w[-1] = 0.5
+        else:
+            w = np.zeros(P)
+            for k in range(0, P - 1, 2):
+                w[k] += 1 / 6
+                w[k + 1] += 4 / 6
+                w[k + 2] += 1 / 6
+        return w / n
+
+    def _cost(self, Z, PHI, T):
+        nt = len(self.terms)
+        Q = Z[:self.model.nq, :]
+        distance = Q[self.i_tx, -1] - Q[self.i_tx, 0]
+        return ca.mtimes(PHI[:nt, :], ca.DM(self._quadrature())) * T / distance
+
+    def _assemble(self, Z, PHI, T, W):
+        """Objective and constraints, linear in the point outputs PHI (and in Z for fixed time)."""
+        m, task = self.model, self.task
+        nq, nm = m.nq, m.nm
+        nt = len(self.terms)
+        Q, QD, QDD, A, E, EA = self._split(Z)
+        integrands, residual, adot = PHI[:nt, :], PHI[nt:nt + nq, :], PHI[nt + nq:, :]
+        P, n_int = self.n_points, task.nodes
         h = T / n_int
-        if not hs:
+        g, names = [ca.vec(residual)], [("dynamics", residual.numel())]
+        if task.scheme == "trapezoidal":
             k0, k1 = list(range(n_int)), list(range(1, n_int + 1))
-            defect = lambda X, F: X[:, k1] - X[:, k0] - h / 2 * (F[:, k0] + F[:, k1])  # noqa: E731
             for X, F in ((Q, QD), (QD, QDD), (A, adot)):
-                d = defect(X, F)
-                g.append(ca.vec(d)); g_names.append(("defects", d.numel()))
-            wq = np.full(P, 1.0); wq[0] = wq[-1] = 0.5
-            quad = wq / n_int
+                d = X[:, k1] - X[:, k0] - h / 2 * (F[:, k0] + F[:, k1])
+                g.append(ca.vec(d)); names.append(("defects", d.numel()))
         else:
             k0, km, k1 = list(range(0, P - 1, 2)), list(range(1, P, 2)), list(range(2, P, 2))
             for X, F in ((Q, QD), (QD, QDD), (A, adot)):
                 d1 = X[:, k1] - X[:, k0] - h / 6 * (F[:, k0] + 4 * F[:, km] + F[:, k1])
                 d2 = X[:, km] - 0.5 * (X[:, k0] + X[:, k1]) - h / 8 * (F[:, k0] - F[:, k1])
-                g += [ca.vec(d1), ca.vec(d2)]; g_names += [("defects", d1.numel()), ("defects", d2.numel())]
+                g += [ca.vec(d1), ca.vec(d2)]; names += [("defects", d1.numel()), ("defects", d2.numel())]
             for U in (E, EA):
                 if U.numel():
                     d = U[:, km] - 0.5 * (U[:, k0] + U[:, k1])
-                    g.append(ca.vec(d)); g_names.append(("control midpoints", d.numel()))
-            wq = np.zeros(P)
-            for a0, am, a1 in zip(k0, km, k1):
-                wq[a0] += 1 / 6; wq[am] += 4 / 6; wq[a1] += 1 / 6
-            quad = wq / n_int
-
+                    g.append(ca.vec(d)); names.append(("control midpoints", d.numel()))
         # symmetry: mirrored end state equals the start state (all but pelvis_tx; all activations)
         perm_q = mirror_permutation(m.coordinate_names)
         perm_m = mirror_permutation(m.muscle_names)
         keep = [i for i in range(nq) if i != self.i_tx]
         sym = ca.vertcat(Q[perm_q, -1][keep] - Q[keep, 0], QD[perm_q, -1][keep] - QD[keep, 0],
                          A[perm_m, -1] - A[:, 0])
-        g.append(sym); g_names.append(("symmetry", sym.numel()))
-        distance = Q[self.i_tx, -1] - Q[self.i_tx, 0]
-        speed = distance - task.speed * T
-        g.append(speed); g_names.append(("speed", 1))
-        self._g_names = g_names
+        g.append(sym); names.append(("symmetry", sym.numel()))
+        speed = Q[self.i_tx, -1] - Q[self.i_tx, 0] - task.speed * T
+        g.append(speed); names.append(("speed", 1))
+        self._g_names = names
+        # J = Σ ω_i (1/d)∫c_i dt with d = v·T at every feasible point (the speed constraint): the
+        # time cancels and J stays separable over the mesh; the reported cost vector divides by d.
+        f = ca.dot(W, ca.mtimes(integrands, ca.DM(self._quadrature()))) / task.speed
+        return f, ca.vertcat(*g)
 
-        integrands = self._node_function().map(P)(Q, QD, QDD, A, E, EA, KREF, FREF)
-        # The objective divides by v·T, which equals the distance walked d at every feasible point
-        # (speed constraint) and keeps J separable over the mesh (a sparser Hessian); the reported
-        # cost vector divides by the distance itself.
-        integral = ca.mtimes(integrands, ca.DM(quad)) * T
-        C = integral / distance
-        J = ca.dot(W, integral) / (task.speed * T)
+    def _hessian_of_lagrangian(self, x, p, Z, T, W, KREF, FREF, point, nphi) -> ca.Function:
+        """Exact Hessian of the Lagrangian from per-point Hessians (block diagonal over the mesh).
 
-        nlp = {"x": x, "p": p, "f": J, "g": ca.vertcat(*g)}
-        self._cost_vector = ca.Function("cost_vector", [x, p], [C])
-        self._solver = ca.nlpsol("gait", "ipopt", nlp, {"expand": True, "print_time": False,
-                                                         "ipopt": dict(IPOPT_DEFAULTS)})
-        self._ipopt_opts = dict(IPOPT_DEFAULTS)
-        self._nlp = nlp
-        self.n_points, self.free_time = P, free_time
+        With a fixed final time, f and g are linear in Z and in the point outputs φ(z_k), so
+        ∇²L = blockdiag_k ∇²_z(γ_kᵀ φ(z_k)) with γ = ∂L/∂φ: one small symbolic Hessian, mapped.
+        """
+        P, nz = self.n_points, self.nz
+        lam_f, lam_g = ca.MX.sym("lam_f"), ca.MX.sym("lam_g", self._nlp["g"].numel())
+        PHI = ca.MX.sym("PHI", nphi, P)
+        f_lin, g_lin = self._assemble(Z, PHI, T, W)
+        gamma = ca.reshape(ca.gradient(lam_f * f_lin + ca.dot(lam_g, g_lin), PHI), nphi, P)
+        z, gam = ca.SX.sym("z", nz), ca.SX.sym("gamma", nphi)
+        kref, fref = ca.SX.sym("kref", KREF.shape[0]), ca.SX.sym("fref", 4)
+        hz = ca.triu(ca.hessian(ca.dot(gam, point(z, kref, fref)), z)[0])
+        hpoint = ca.Function("point_hessian", [z, gam, kref, fref], [hz])
+        blocks = hpoint.map(P)(Z, gamma, KREF, FREF)
+        H = ca.diagcat(*[blocks[:, k * nz:(k + 1) * nz] for k in range(P)])
+        return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"],
+                           ["triu_hess_gamma_x_x"])
 
-        # bounds
+    def _constraint_jacobian(self, x, p, Z, T, W, KREF, FREF, point, nphi, g) -> ca.Function:
+        """∂g/∂x = A_z + A_φ·blockdiag_k(∂φ/∂z_k): constant sparse maps around per-point Jacobians."""
+        P, nz = self.n_points, self.nz
+        PHI = ca.MX.sym("PHI", nphi, P)
+        _, g_lin = self._assemble(Z, PHI, T, W)
+        zero_x, zero_p = np.zeros(x.numel()), np.zeros(p.numel())
+        a_z = ca.Function("a_z", [x, p, PHI], [ca.jacobian(g_lin, x)])(zero_x, zero_p, np.zeros(PHI.shape))
+        a_phi = ca.Function("a_phi", [x, p, PHI], [ca.jacobian(g_lin, ca.vec(PHI))])(zero_x, zero_p,
+                                                                                     np.zeros(PHI.shape))
+        z = ca.SX.sym("z", nz)
+        kref, fref = ca.SX.sym("kref", KREF.shape[0]), ca.SX.sym("fref", 4)
+        jpoint = ca.Function("point_jacobian", [z, kref, fref], [ca.jacobian(point(z, kref, fref), z)])
+        blocks = jpoint.map(P)(Z, KREF, FREF)
+        J = ca.diagcat(*[blocks[:, k * nz:(k + 1) * nz] for k in range(P)])
+        jac = ca.DM(a_z) + ca.mtimes(ca.DM(a_phi), J)
+        return ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
+
+    def _bounds_x(self) -> None:
+        m, task, P = self.model, self.task, self.n_points
+        nq, nm, na = m.nq, m.nm, m.n_actuators
         qlo, qhi = self._bounds()
-        lbx_blocks = [np.tile(qlo[:, None], (1, P)), np.full((nq, P), -QDOT_BOUND),
-                      np.full((nm, P), task.min_activation), np.full((nm, P), task.min_activation),
-                      np.full((na, P), -1.0), np.full((nq, P), -QDDOT_BOUND)]
-        ubx_blocks = [np.tile(qhi[:, None], (1, P)), np.full((nq, P), QDOT_BOUND),
-                      np.ones((nm, P)), np.ones((nm, P)), np.ones((na, P)), np.full((nq, P), QDDOT_BOUND)]
-        for j, act in enumerate(m.desc.actuators):
-            lbx_blocks[4][j, :], ubx_blocks[4][j, :] = act.min_control, act.max_control
-        lbx_blocks[0][self.i_tx, 0] = ubx_blocks[0][self.i_tx, 0] = 0.0
-        lbx = np.concatenate([b.ravel(order="F") for b in lbx_blocks])
-        ubx = np.concatenate([b.ravel(order="F") for b in ubx_blocks])
-        if free_time:
-            lbx = np.append(lbx, task.half_cycle_bounds[0])
-            ubx = np.append(ubx, task.half_cycle_bounds[1])
-        self.lbx, self.ubx = lbx, ubx
-        self.ng = int(self._nlp["g"].numel())
+        lo = np.concatenate([qlo, np.full(nq, -QDOT_BOUND), np.full(nq, -QDDOT_BOUND), np.full(nm, task.min_activation),
+                             np.full(nm, task.min_activation), [a.min_control for a in m.desc.actuators]])
+        hi = np.concatenate([qhi, np.full(nq, QDOT_BOUND), np.full(nq, QDDOT_BOUND), np.ones(nm), np.ones(nm),
+                             [a.max_control for a in m.desc.actuators]])
+        LO, HI = np.tile(lo[:, None], (1, P)), np.tile(hi[:, None], (1, P))
+        LO[self.i_tx, 0] = HI[self.i_tx, 0] = 0.0
+        self.lbx, self.ubx = LO.ravel(order="F"), HI.ravel(order="F")
+        if self.free_time:
+            self.lbx = np.append(self.lbx, task.half_cycle_bounds[0])
+            self.ubx = np.append(self.ubx, task.half_cycle_bounds[1])
 
     # -- packing -------------------------------------------------------------------------------
     def _pack(self, guess: Guess, T: float) -> np.ndarray:
-        P = self.n_points
         t = self.fractions * T
-        parts = []
-        for arr in (guess.q, guess.qdot, guess.activation, guess.excitation, guess.actuator_controls, guess.qddot):
+        tt = guess.time / guess.time[-1] * T if self.free_time else guess.time
+        cols = []
+        for arr in (guess.q, guess.qdot, guess.qddot, guess.activation, guess.excitation, guess.actuator_controls):
             arr = np.asarray(arr, dtype=float).reshape(len(guess.time), -1)
-            if arr.shape[1] == 0:
-                parts.append(np.zeros(0))
-                continue
-            tt = guess.time / guess.time[-1] * T if self.free_time else guess.time
-            res = np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])])
-            parts.append(res.ravel(order="F"))
-        x = np.concatenate(parts)
+            cols.append(np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])], axis=1)
+                        if arr.shape[1] else np.zeros((len(t), 0)))
+        x = np.concatenate(cols, axis=1).ravel()  # point-major: z_0, z_1, …
         if self.free_time:
             x = np.append(x, T)
         return np.clip(x, self.lbx, self.ubx)
 
     def _unpack(self, x: np.ndarray):
-        P = self.n_points
-        out, k = [], 0
-        for rows, _ in self._layout:
-            n = rows * P
-            out.append(np.asarray(x[k:k + n]).reshape((rows, P), order="F").T)
-            k += n
-        T = float(x[k]) if self.free_time else self.task.half_cycle_time
-        return out, T
+        P, nz = self.n_points, self.nz
+        Zt = np.asarray(x[:nz * P]).reshape(P, nz)
+        nq, nm = self.model.nq, self.model.nm
+        cuts = np.cumsum([nq, nq, nq, nm, nm])
+        q, qd, qdd, a, e, ea = np.split(Zt, cuts, axis=1)
+        T = float(x[-1]) if self.free_time else self.task.half_cycle_time
+        return (q, qd, a, e, ea, qdd), T
 
     def parameters(self, weights: Mapping[str, float], reference: Optional[Reference], T: float) -> np.ndarray:
         unknown = set(weights) - set(self.term_names)
@@ -275,8 +337,9 @@ class GaitProblem:
             raise GaitiocError("a tracking problem needs a reference")
         solver = self._solver
         if ipopt:
-            opts = dict(self._ipopt_opts); opts.update(ipopt)
-            solver = ca.nlpsol("gait", "ipopt", self._nlp, {"expand": True, "print_time": False, "ipopt": opts})
+            opts = dict(self._nlp_opts)
+            opts["ipopt"] = dict(opts["ipopt"], **ipopt)
+            solver = ca.nlpsol("gait", "ipopt", self._nlp, opts)
         T0 = self.task.half_cycle_time or float(np.clip(guess.time[-1], *self.task.half_cycle_bounds))
         x0 = self._pack(guess, T0)
         p = self.parameters(weights, reference, T0)
