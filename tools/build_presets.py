@@ -165,7 +165,10 @@ def build(osim: Path) -> dict[str, ModelDescription]:
         Coordinate("pelvis_ty", (0.0, 2.0), 0.94, "translational")])
 
     muscles = [copy.deepcopy(src["muscles"][f"{m}_{side}"]) for side in SIDES for m in MUSCLES]
-    force = src["forces"]["contactHeel_r"]
+    # Contact parameters of the planar model (Moco 2D_gait: Serrien et al. 2016 smooth Hunt-Crossley)
+    # except a stiffer plane-strain modulus: with 3.07e6 N/m² the forefoot spheres of a predicted
+    # gait sink 1.4-1.6 cm into the floor; 1e7 keeps the indentation below 1 cm (0.6-0.75 cm).
+    force = dict(src["forces"]["contactHeel_r"], stiffness=1e7)
 
     def spheres_two() -> list[ContactSphere]:
         out = []

@@ -21,11 +21,20 @@ def _bump(phase, centre, width):
     return np.exp(-0.5 * (d / width) ** 2)
 
 
-def leg_angles_deg(phase: np.ndarray) -> dict[str, np.ndarray]:
-    """Hip flexion, knee angle (negative = flexion), ankle and mtp angles over the gait cycle."""
-    hip = 7.5 + 17.5 * np.cos(2 * np.pi * phase)
-    knee = -(4.0 + 14.0 * _bump(phase, 0.15, 0.07) + 55.0 * _bump(phase, 0.72, 0.10))
-    ankle = -4.0 * _bump(phase, 0.06, 0.04) + 10.0 * _bump(phase, 0.43, 0.10) - 18.0 * _bump(phase, 0.62, 0.05)
+REFERENCE_STEP = 0.6  # m: step length of the template (1.2 m/s, 1 s stride)
+
+
+def leg_angles_deg(phase: np.ndarray, step_scale: float = 1.0) -> dict[str, np.ndarray]:
+    """Hip flexion, knee angle (negative = flexion), ankle and mtp angles over the gait cycle.
+
+    ``step_scale`` stretches the sagittal excursions for longer or shorter steps than the
+    template's 0.6 m (the step length of 1.2 m/s at a 1 s stride).
+    """
+    k = float(np.clip(step_scale, 0.6, 1.6))
+    hip = k * (7.5 + 17.5 * np.cos(2 * np.pi * phase))
+    knee = -(4.0 + k * 14.0 * _bump(phase, 0.15, 0.07) + 55.0 * np.sqrt(k) * _bump(phase, 0.72, 0.10))
+    ankle = k * (-4.0 * _bump(phase, 0.06, 0.04) + 10.0 * _bump(phase, 0.43, 0.10)
+                 - 18.0 * _bump(phase, 0.62, 0.05))
     mtp = 15.0 * _bump(phase, 0.55, 0.05)
     return {"hip_flexion": hip, "knee_angle": knee, "ankle_angle": ankle, "mtp_angle": mtp}
 
@@ -41,7 +50,7 @@ def walking_guess(model: GaitModel, speed: float, half_cycle_time: float, n: int
         out = np.zeros((len(tt), model.nq))
         for side, shift in (("r", 0.0), ("l", 0.5)):
             phase = (tt / (2 * half_cycle_time) + shift) % 1.0
-            for key, deg in leg_angles_deg(phase).items():
+            for key, deg in leg_angles_deg(phase, speed * half_cycle_time / REFERENCE_STEP).items():
                 name = f"{key}_{side}"
                 if name in names:
                     out[:, names.index(name)] = np.radians(deg)

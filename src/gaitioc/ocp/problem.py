@@ -30,8 +30,10 @@ from gaitioc.ocp.terms import G, CostTerm, Node, make_terms
 
 QDOT_BOUND = 20.0  # rad/s (and m/s for translations)
 QDDOT_BOUND = 500.0  # rad/s²
+#: Typical magnitudes of speeds and accelerations: the NLP works with variables divided by these.
+QDOT_SCALE, QDDOT_SCALE = 5.0, 50.0
 IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
-                  "print_level": 0, "linear_solver": "mumps", "mu_strategy": "adaptive"}
+                  "print_level": 0, "linear_solver": "mumps", "mu_strategy": "monotone"}
 
 
 @dataclass
@@ -131,7 +133,8 @@ class GaitProblem:
         """Everything nonlinear at one point: cost integrands, scaled residual, activation rates."""
         m = self.model
         nq, nm, na = m.nq, m.nm, m.n_actuators
-        z = ca.SX.sym("z", self.nz)
+        zs = ca.SX.sym("z", self.nz)
+        z = zs * ca.DM(self.scale)
         q, qd, qdd = z[:nq], z[nq:2 * nq], z[2 * nq:3 * nq]
         a, e, ea = z[3 * nq:3 * nq + nm], z[3 * nq + nm:3 * nq + 2 * nm], z[3 * nq + 2 * nm:]
         kref = ca.SX.sym("kref", len(self.tracked))
@@ -139,12 +142,14 @@ class GaitProblem:
         integrands = self._node_function()(q, qd, qdd, a, e, ea, kref, fref)
         residual = m.implicit_residual(q, qd, qdd, a, ea) / (self.mass * G * self.leg_length)
         adot = m.activation_dot(e, a)
-        return ca.Function("point", [z, kref, fref], [ca.vertcat(integrands, residual, adot)])
+        return ca.Function("point", [zs, kref, fref], [ca.vertcat(integrands, residual, adot)])
 
     def _build(self) -> None:
         m, task = self.model, self.task
         nq, nm, na = m.nq, m.nm, m.n_actuators
         self.nz = nz = 3 * nq + 2 * nm + na
+        self.scale = np.concatenate([np.ones(nq), np.full(nq, QDOT_SCALE), np.full(nq, QDDOT_SCALE),
+                                     np.ones(2 * nm + na)])
         frac = self._point_fractions()
         P = len(frac)
         self.fractions, self.n_points = frac, P
@@ -154,14 +159,15 @@ class GaitProblem:
         nx = nz * P + (1 if free_time else 0)
         x = ca.MX.sym("x", nx)
         p = ca.MX.sym("p", nt + nk * P + 4 * P)
-        Z = ca.reshape(x[:nz * P], nz, P)
+        ZS = ca.reshape(x[:nz * P], nz, P)  # scaled variables, point-major
+        Z = ZS * ca.repmat(ca.DM(self.scale), 1, P)
         T = x[-1] if free_time else ca.MX(task.half_cycle_time)
         W = p[:nt]
         KREF = ca.reshape(p[nt:nt + nk * P], nk, P)
         FREF = ca.reshape(p[nt + nk * P:], 4, P)
         point = self._point_function()
         nphi = point.size1_out(0)
-        PHI = point.map(P)(Z, KREF, FREF)
+        PHI = point.map(P)(ZS, KREF, FREF)
         f, g = self._assemble(Z, PHI, T, W)
         nlp = {"x": x, "p": p, "f": f, "g": g}
         self._nlp = nlp
@@ -170,8 +176,8 @@ class GaitProblem:
         if free_time:
             opts["expand"] = True  # the time variable couples every point: let CasADi do the Hessian
         else:
-            opts["hess_lag"] = self._hessian_of_lagrangian(x, p, Z, T, W, KREF, FREF, point, nphi)
-            opts["jac_g"] = self._constraint_jacobian(x, p, Z, T, W, KREF, FREF, point, nphi, g)
+            opts["hess_lag"] = self._hessian_of_lagrangian(x, p, Z, ZS, T, W, KREF, FREF, point, nphi)
+            opts["jac_g"] = self._constraint_jacobian(x, p, Z, ZS, T, W, KREF, FREF, point, nphi, g)
         self._nlp_opts = opts
         self._solver = ca.nlpsol("gait", "ipopt", nlp, opts)
         self._bounds_x()
@@ -241,7 +247,7 @@ class GaitProblem:
         f = ca.dot(W, ca.mtimes(integrands, ca.DM(self._quadrature()))) / task.speed
         return f, ca.vertcat(*g)
 
-    def _hessian_of_lagrangian(self, x, p, Z, T, W, KREF, FREF, point, nphi) -> ca.Function:
+    def _hessian_of_lagrangian(self, x, p, Z, ZS, T, W, KREF, FREF, point, nphi) -> ca.Function:
         """Exact Hessian of the Lagrangian from per-point Hessians (block diagonal over the mesh).
 
         With a fixed final time, f and g are linear in Z and in the point outputs φ(z_k), so
@@ -256,12 +262,12 @@ class GaitProblem:
         kref, fref = ca.SX.sym("kref", KREF.shape[0]), ca.SX.sym("fref", 4)
         hz = ca.triu(ca.hessian(ca.dot(gam, point(z, kref, fref)), z)[0])
         hpoint = ca.Function("point_hessian", [z, gam, kref, fref], [hz])
-        blocks = hpoint.map(P)(Z, gamma, KREF, FREF)
+        blocks = hpoint.map(P)(ZS, gamma, KREF, FREF)
         H = ca.diagcat(*[blocks[:, k * nz:(k + 1) * nz] for k in range(P)])
         return ca.Function("nlp_hess_l", [x, p, lam_f, lam_g], [H], ["x", "p", "lam_f", "lam_g"],
                            ["triu_hess_gamma_x_x"])
 
-    def _constraint_jacobian(self, x, p, Z, T, W, KREF, FREF, point, nphi, g) -> ca.Function:
+    def _constraint_jacobian(self, x, p, Z, ZS, T, W, KREF, FREF, point, nphi, g) -> ca.Function:
         """∂g/∂x = A_z + A_φ·blockdiag_k(∂φ/∂z_k): constant sparse maps around per-point Jacobians."""
         P, nz = self.n_points, self.nz
         PHI = ca.MX.sym("PHI", nphi, P)
@@ -273,7 +279,7 @@ class GaitProblem:
         z = ca.SX.sym("z", nz)
         kref, fref = ca.SX.sym("kref", KREF.shape[0]), ca.SX.sym("fref", 4)
         jpoint = ca.Function("point_jacobian", [z, kref, fref], [ca.jacobian(point(z, kref, fref), z)])
-        blocks = jpoint.map(P)(Z, KREF, FREF)
+        blocks = jpoint.map(P)(ZS, KREF, FREF)
         J = ca.diagcat(*[blocks[:, k * nz:(k + 1) * nz] for k in range(P)])
         jac = ca.DM(a_z) + ca.mtimes(ca.DM(a_phi), J)
         return ca.Function("nlp_jac_g", [x, p], [g, jac], ["x", "p"], ["g", "jac_g_x"])
@@ -286,7 +292,7 @@ class GaitProblem:
                              np.full(nm, task.min_activation), [a.min_control for a in m.desc.actuators]])
         hi = np.concatenate([qhi, np.full(nq, QDOT_BOUND), np.full(nq, QDDOT_BOUND), np.ones(nm), np.ones(nm),
                              [a.max_control for a in m.desc.actuators]])
-        LO, HI = np.tile(lo[:, None], (1, P)), np.tile(hi[:, None], (1, P))
+        LO, HI = np.tile((lo / self.scale)[:, None], (1, P)), np.tile((hi / self.scale)[:, None], (1, P))
         LO[self.i_tx, 0] = HI[self.i_tx, 0] = 0.0
         self.lbx, self.ubx = LO.ravel(order="F"), HI.ravel(order="F")
         if self.free_time:
@@ -302,14 +308,14 @@ class GaitProblem:
             arr = np.asarray(arr, dtype=float).reshape(len(guess.time), -1)
             cols.append(np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])], axis=1)
                         if arr.shape[1] else np.zeros((len(t), 0)))
-        x = np.concatenate(cols, axis=1).ravel()  # point-major: z_0, z_1, …
+        x = (np.concatenate(cols, axis=1) / self.scale).ravel()  # point-major, scaled: z_0, z_1, …
         if self.free_time:
             x = np.append(x, T)
         return np.clip(x, self.lbx, self.ubx)
 
     def _unpack(self, x: np.ndarray):
         P, nz = self.n_points, self.nz
-        Zt = np.asarray(x[:nz * P]).reshape(P, nz)
+        Zt = np.asarray(x[:nz * P]).reshape(P, nz) * self.scale
         nq, nm = self.model.nq, self.model.nm
         cuts = np.cumsum([nq, nq, nq, nm, nm])
         q, qd, qdd, a, e, ea = np.split(Zt, cuts, axis=1)

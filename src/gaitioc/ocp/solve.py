@@ -63,8 +63,30 @@ def _initial_guess(model: GaitModel, task: GaitTask, guess, reference: Optional[
         return guess
     if isinstance(guess, Solution):
         return Guess.from_solution(guess)
+    return cold_start(model, task)
+
+
+COLD_START_ITERATIONS = 500
+COLD_START_TRACKING_WEIGHT = 0.1
+
+
+def cold_start(model: GaitModel, task: GaitTask) -> Guess:
+    """A dynamically consistent walking guess: track the template joint angles (hip, knee, ankle).
+
+    The kinematic template alone (``walking_guess``) is not dynamically consistent; predicting
+    straight from it ends in hopping local optima on coarse meshes. Tracking its joint angles with
+    minimal effort (J_t of eq. 4.11 without GRF) gives a walking trajectory the model can produce;
+    its last iterate is used even when that small problem stops short of convergence.
+    """
     T = task.half_cycle_time or float(np.mean(task.half_cycle_bounds))
-    return walking_guess(model, task.speed, T)
+    template = walking_guess(model, task.speed, T)
+    joints = {n: template.q[:, i] for i, n in enumerate(model.coordinate_names)
+              if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))}
+    ref = Reference(template.time, joints)
+    fixed = GaitTask(**{**task.to_dict(), "stride_time": 2 * T})
+    sol = track(model, fixed, {"track_kinematics": COLD_START_TRACKING_WEIGHT}, ref, guess=template,
+                terms=("control", "track_kinematics"), ipopt={"max_iter": COLD_START_ITERATIONS})
+    return Guess.from_solution(sol)
 
 
 def predict(model: ModelDescription | GaitModel, task: GaitTask, weights: Mapping[str, float],
