@@ -1,0 +1,116 @@
+"""Our collocation against OpenSim Moco on the same exported model; prints JSON.
+
+    python benchmarks/bench_predict.py                  # ours only: solve times and node scaling
+    python benchmarks/bench_predict.py --moco --runs 3  # side by side with Moco (takes hours)
+
+Both solve the half gait cycle of gait11dof18musc at 1.2 m/s, 1 s stride, with the goals Moco can
+express: effort (excitations cubed, divided by distance) + average speed + left/right symmetry
+(predictive), and joint-angle tracking + squared excitations (tracking). Ours: trapezoidal
+collocation with exact derivatives; Moco: MocoCasADiSolver (Hermite–Simpson, finite-difference
+derivatives of the OpenSim model) in its own process. Both start from the same guess: our
+cold-start solution. Wall times are of the solve only (ours: IPOPT; Moco: ``study.solve()``).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import statistics
+import tempfile
+import time
+from pathlib import Path
+
+import numpy as np
+
+from gaitioc.model import load_preset
+from gaitioc.ocp.reference import Reference
+from gaitioc.ocp.solve import cold_start, gait_model, gait_problem, predict
+from gaitioc.ocp.task import GaitTask
+
+SPEED, STRIDE = 1.2, 1.0
+EFFORT_ONLY = ("effort",)
+TRACK_TERMS = ("control", "track_kinematics")
+
+
+def _ours(model, task, terms, weights, guess, reference=None):
+    problem = gait_problem(model, task, terms, tuple(reference.coordinates) if reference else None)
+    sol = problem.solve(weights, guess, reference=reference)
+    return sol
+
+
+def _similarity(a_time, a_q, b_time, b_q):
+    t = np.linspace(0, min(a_time[-1], b_time[-1]), 101)
+    a = np.stack([np.interp(t, a_time, a_q[:, j]) for j in range(a_q.shape[1])], axis=1)
+    b = np.stack([np.interp(t, b_time, b_q[:, j]) for j in range(b_q.shape[1])], axis=1)
+    rmse = float(np.degrees(np.sqrt(np.mean((a - b) ** 2))))
+    r = float(np.mean([np.corrcoef(a[:, j], b[:, j])[0, 1] for j in range(a.shape[1])]))
+    return rmse, r
+
+
+def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100)) -> dict:
+    desc = load_preset("gait11dof18musc")
+    model = gait_model(desc)
+    task = GaitTask(speed=SPEED, stride_time=STRIDE, nodes=nodes)
+    guess = cold_start(model, task)
+    joints = [n for n in model.coordinate_names if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))]
+    out: dict = {"preset": desc.name, "speed": SPEED, "stride_time": STRIDE, "nodes": nodes, "runs": runs}
+
+    pred = [_ours(model, task, EFFORT_ONLY, {"effort": 1.0}, guess) for _ in range(runs)]
+    ref_sol = pred[0]
+    reference = Reference(ref_sol.time, {n: ref_sol.q[:, ref_sol.coordinate_names.index(n)] for n in joints})
+    trk = [_ours(model, task, TRACK_TERMS, {"control": 1.0, "track_kinematics": 1.0}, guess, reference)
+           for _ in range(runs)]
+    for name, sols in (("predictive", pred), ("tracking", trk)):
+        out[name] = {"ours_s": statistics.median(s.solve_time_s for s in sols),
+                     "ours_iterations": int(statistics.median(s.iterations for s in sols)),
+                     "ours_status": sols[0].status}
+
+    if moco:
+        from gaitioc.opensim_backend import client
+
+        idx = [model.coordinate_names.index(n) for n in joints]
+        with tempfile.TemporaryDirectory() as tmp:
+            osim = Path(tmp) / "model.osim"
+            client.export_osim(desc, osim)
+            guess_sto = Path(tmp) / "guess.sto"
+            client.moco_guess_from_arrays(str(osim), str(guess_sto), guess.time, model.coordinate_names, guess.q,
+                                          guess.qdot, model.muscle_names, guess.activation)
+            for name in ("predictive", "tracking"):
+                res = []
+                for _ in range(runs):
+                    if name == "predictive":
+                        r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=10.0,
+                                                guess_states_sto=str(guess_sto), transcription="trapezoidal",
+                                                coordinates=joints)
+                    else:
+                        r = client.moco_track(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp,
+                                              reference={"time": reference.time, "coordinates": joints,
+                                                         "q": np.stack([reference.coordinates[n] for n in joints], 1)},
+                                              guess_states_sto=str(guess_sto), transcription="trapezoidal",
+                                              coordinates=joints)
+                    res.append(r)
+                ours = (pred if name == "predictive" else trk)[0]
+                rmse, r_ = _similarity(ours.time, ours.q[:, idx], res[0]["time"], np.asarray(res[0]["q"]))
+                o = out[name]
+                o.update(moco_s=statistics.median(r["wall_s"] for r in res),
+                         moco_iterations=int(statistics.median(r["iterations"] for r in res)),
+                         moco_success=bool(res[0]["success"]), rmse_deg=rmse, pearson_r=r_)
+                o["ratio"] = o["moco_s"] / o["ours_s"]
+
+    scaling_out = {}
+    for n in scaling:
+        t = GaitTask(speed=SPEED, stride_time=STRIDE, nodes=n)
+        t0 = time.perf_counter()
+        sol = predict(model, t, {"torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}, guess=guess)
+        scaling_out[str(n)] = {"solve_s": round(sol.solve_time_s, 3), "iterations": sol.iterations,
+                               "status": sol.status, "with_build_s": round(time.perf_counter() - t0, 3)}
+    out["scaling"] = scaling_out
+    return out
+
+
+if __name__ == "__main__":
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--nodes", type=int, default=50)
+    ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--moco", action="store_true", help="also run OpenSim Moco (tens of minutes per solve)")
+    args = ap.parse_args()
+    print(json.dumps(main(args.nodes, args.runs, args.moco), indent=1))
