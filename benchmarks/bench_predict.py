@@ -29,6 +29,12 @@ from gaitioc.ocp.task import GaitTask
 SPEED, STRIDE = 1.2, 1.0
 EFFORT_ONLY = ("effort",)
 TRACK_TERMS = ("control", "track_kinematics")
+#: Moco at 50 intervals costs seconds per iteration here; a run that hits this cap is reported as
+#: not converged (its time is then a lower bound).
+MOCO_MAX_ITERATIONS = 500
+#: Moco's tracking problem: 10·Σ(q − q_ref)² [rad²] + 0.1·Σu². Ours tracks degrees with coefficient
+#: 0.01, so this weight gives the same tracking/effort ratio (0.01·w·(180/π)² = 10/0.1).
+TRACK_WEIGHT = 100.0 / (0.01 * (180.0 / np.pi) ** 2)
 
 
 def _ours(model, task, terms, weights, guess, reference=None):
@@ -57,7 +63,7 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100)) -> dict:
     pred = [_ours(model, task, EFFORT_ONLY, {"effort": 1.0}, guess) for _ in range(runs)]
     ref_sol = pred[0]
     reference = Reference(ref_sol.time, {n: ref_sol.q[:, ref_sol.coordinate_names.index(n)] for n in joints})
-    trk = [_ours(model, task, TRACK_TERMS, {"control": 1.0, "track_kinematics": 1.0}, guess, reference)
+    trk = [_ours(model, task, TRACK_TERMS, {"control": 1.0, "track_kinematics": TRACK_WEIGHT}, guess, reference)
            for _ in range(runs)]
     for name, sols in (("predictive", pred), ("tracking", trk)):
         out[name] = {"ours_s": statistics.median(s.solve_time_s for s in sols),
@@ -80,13 +86,13 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100)) -> dict:
                     if name == "predictive":
                         r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=10.0,
                                                 guess_states_sto=str(guess_sto), transcription="trapezoidal",
-                                                coordinates=joints)
+                                                coordinates=joints, max_iterations=MOCO_MAX_ITERATIONS)
                     else:
                         r = client.moco_track(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp,
                                               reference={"time": reference.time, "coordinates": joints,
                                                          "q": np.stack([reference.coordinates[n] for n in joints], 1)},
                                               guess_states_sto=str(guess_sto), transcription="trapezoidal",
-                                              coordinates=joints)
+                                              coordinates=joints, max_iterations=MOCO_MAX_ITERATIONS)
                     res.append(r)
                 ours = (pred if name == "predictive" else trk)[0]
                 rmse, r_ = _similarity(ours.time, ours.q[:, idx], res[0]["time"], np.asarray(res[0]["q"]))
@@ -112,5 +118,6 @@ if __name__ == "__main__":
     ap.add_argument("--nodes", type=int, default=50)
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--moco", action="store_true", help="also run OpenSim Moco (tens of minutes per solve)")
+    ap.add_argument("--no-scaling", action="store_true", help="skip the node-count scaling runs")
     args = ap.parse_args()
-    print(json.dumps(main(args.nodes, args.runs, args.moco), indent=1))
+    print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else (15, 25, 50, 100)), indent=1))

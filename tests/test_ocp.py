@@ -161,3 +161,15 @@ def test_each_mesh_interval_resimulates_within_tolerance(model, solution):
         assert sim.success
         worst = max(worst, float(np.degrees(np.max(np.abs(sim.y[: model.nq, -1][rot] - s.q[k + 1, rot])))))
     assert worst < 5.0, f"worst one-interval re-simulation error {worst:.2f}°"
+
+
+def test_states_file_plays_on_the_exported_model(tmp_path, model, solution):
+    """OpenSim builds a StatesTrajectory from our states.sto on our .osim, every column used."""
+    from gaitioc.opensim_backend import client
+
+    solution.save(tmp_path / "sol")
+    client.export_osim(model.desc, tmp_path / "model.osim")
+    res = client.call("load_states", osim=str(tmp_path / "model.osim"), states=str(tmp_path / "sol" / "states.sto"))
+    assert res["n_states"] == len(solution.time)
+    for i, name in enumerate(solution.coordinate_names):
+        assert res["first_coordinates"][name] == pytest.approx(solution.q[0, i], abs=1e-9)

@@ -9,7 +9,10 @@ position and speed except pelvis_tx, every activation), bounds of Ch. 4.2.1.
 
 The NLP is built once per (model, task, terms); weights, tracking references and tracking weights are
 NLP parameters, so IOC re-solves the same problem with new weights without rebuilding it. Exact
-Hessians come from CasADi (the SX graph is expanded), IPOPT with MUMPS solves it.
+derivatives: everything nonlinear is one per-point SX function φ(z_k); the constraint Jacobian and
+the Hessian of the Lagrangian are assembled from its per-point derivatives (block diagonal over the
+mesh) instead of differentiating the whole NLP, so a 50-interval problem builds in a fraction of a
+second. Variables are scaled (speeds by 5, accelerations by 50). IPOPT with MUMPS solves it.
 """
 from __future__ import annotations
 
@@ -132,7 +135,7 @@ class GaitProblem:
     def _point_function(self) -> ca.Function:
         """Everything nonlinear at one point: cost integrands, scaled residual, activation rates."""
         m = self.model
-        nq, nm, na = m.nq, m.nm, m.n_actuators
+        nq, nm = m.nq, m.nm
         zs = ca.SX.sym("z", self.nz)
         z = zs * ca.DM(self.scale)
         q, qd, qdd = z[:nq], z[nq:2 * nq], z[2 * nq:3 * nq]
@@ -153,7 +156,6 @@ class GaitProblem:
         frac = self._point_fractions()
         P = len(frac)
         self.fractions, self.n_points = frac, P
-        hs = task.scheme == "hermite-simpson"
         self.free_time = free_time = task.stride_time is None
         nt, nk = len(self.terms), len(self.tracked)
         nx = nz * P + (1 if free_time else 0)
@@ -210,7 +212,7 @@ class GaitProblem:
     def _assemble(self, Z, PHI, T, W):
         """Objective and constraints, linear in the point outputs PHI (and in Z for fixed time)."""
         m, task = self.model, self.task
-        nq, nm = m.nq, m.nm
+        nq = m.nq
         nt = len(self.terms)
         Q, QD, QDD, A, E, EA = self._split(Z)
         integrands, residual, adot = PHI[:nt, :], PHI[nt:nt + nq, :], PHI[nt + nq:, :]
@@ -286,7 +288,7 @@ class GaitProblem:
 
     def _bounds_x(self) -> None:
         m, task, P = self.model, self.task, self.n_points
-        nq, nm, na = m.nq, m.nm, m.n_actuators
+        nq, nm = m.nq, m.nm
         qlo, qhi = self._bounds()
         lo = np.concatenate([qlo, np.full(nq, -QDOT_BOUND), np.full(nq, -QDDOT_BOUND), np.full(nm, task.min_activation),
                              np.full(nm, task.min_activation), [a.min_control for a in m.desc.actuators]])

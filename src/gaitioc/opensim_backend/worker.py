@@ -320,7 +320,21 @@ def task_moco_guess_from_arrays(osim_path, path, time, coordinates, q, qdot=None
     return moco.write_states_sto(osim_path, path, time, coordinates, q, qdot, muscles, activation)
 
 
+def task_load_states(osim_path, states):
+    """Load a states .sto onto the model as OpenSim's GUI does (StatesTrajectory from the table)."""
+    model = osim.Model(osim_path)
+    model.initSystem()
+    table = osim.TimeSeriesTable(states)
+    traj = osim.StatesTrajectory.createFromStatesTable(model, table, False, False)
+    coords = model.getCoordinateSet()
+    first = traj.get(0)
+    model.realizePosition(first)
+    values = {coords.get(i).getName(): coords.get(i).getValue(first) for i in range(coords.getSize())}
+    return {"n_states": traj.getSize(), "n_columns": table.getNumColumns(), "first_coordinates": values}
+
+
 TASKS = {
+    "load_states": task_load_states,
     "export": task_export,
     "evaluate": task_evaluate,
     "simulate": task_simulate,
