@@ -173,3 +173,36 @@ def test_states_file_plays_on_the_exported_model(tmp_path, model, solution):
     assert res["n_states"] == len(solution.time)
     for i, name in enumerate(solution.coordinate_names):
         assert res["first_coordinates"][name] == pytest.approx(solution.q[0, i], abs=1e-9)
+
+
+def test_cli_predict_then_track_its_files(tmp_path):
+    """predict writes OpenSim files; track reads them back as a reference and reproduces the gait."""
+    pred, trk = tmp_path / "pred", tmp_path / "trk"
+    common = ["--preset", "gait9dof18musc", "--speed", "1.2", "--stride-time", "1.0", "--nodes", "10"]
+    r = subprocess.run([sys.executable, "-m", "gaitioc.cli", "predict", *common, "--out", str(pred), "--full-cycle"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    for name in ("states.sto", "controls.sto", "grf.sto", "summary.json", "full_cycle/states.sto"):
+        assert (pred / name).is_file(), name
+    summary = json.loads((pred / "summary.json").read_text())
+    assert summary["success"] and set(summary["cost_vector"]) >= {"effort", "torso", "com_acc", "slide", "stability"}
+    r = subprocess.run([sys.executable, "-m", "gaitioc.cli", "track", "--reference", str(pred / "states.sto"),
+                        "--reference", str(pred / "grf.sto"), *common, "--out", str(trk)], capture_output=True, text=True)
+    assert r.returncode == 0, r.stdout + r.stderr
+    from gaitioc.ocp.solution import Solution
+
+    a, b = Solution.load(pred), Solution.load(trk)
+    joints = [i for i, n in enumerate(a.coordinate_names) if n.startswith(("hip", "knee", "ankle"))]
+    assert np.degrees(np.sqrt(np.mean((a.q[:, joints] - b.q[:, joints]) ** 2))) < 1.0
+
+
+def test_cli_track_rejects_grf_without_vertical_column(tmp_path):
+    from gaitioc.data.storage import write_table
+
+    coords = tmp_path / "coords.sto"
+    write_table(coords, np.linspace(0, 1, 11), ["hip_flexion_r"], np.zeros((11, 1)))
+    grf = tmp_path / "grf.sto"
+    write_table(grf, np.linspace(0, 1, 11), ["ground_force_r_vx"], np.zeros((11, 1)))
+    r = subprocess.run([sys.executable, "-m", "gaitioc.cli", "track", "--reference", str(coords), "--reference",
+                        str(grf), "--speed", "1.2", "--out", str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2 and "vertical GRF" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr

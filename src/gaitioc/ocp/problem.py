@@ -36,7 +36,7 @@ QDDOT_BOUND = 500.0  # rad/s²
 #: Typical magnitudes of speeds and accelerations: the NLP works with variables divided by these.
 QDOT_SCALE, QDDOT_SCALE = 5.0, 50.0
 IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
-                  "print_level": 0, "linear_solver": "mumps", "mu_strategy": "monotone"}
+                  "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone"}
 
 
 @dataclass
