@@ -206,3 +206,23 @@ def test_cli_track_rejects_grf_without_vertical_column(tmp_path):
     r = subprocess.run([sys.executable, "-m", "gaitioc.cli", "track", "--reference", str(coords), "--reference",
                         str(grf), "--speed", "1.2", "--out", str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2 and "vertical GRF" in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+@pytest.mark.parametrize("task", [
+    GaitTask(speed=1.2, stride_time=None, nodes=15, half_cycle_bounds=(0.4, 0.6)),
+    GaitTask(speed=1.2, stride_time=1.0, nodes=10, scheme="hermite-simpson"),
+], ids=["free-final-time", "hermite-simpson"])
+def test_other_transcriptions_walk(model, task):
+    from gaitioc.analysis.gait import gait_checks
+
+    sol = predict(model, task, WEIGHTS)
+    assert sol.success, sol.message
+    lo, hi = task.half_cycle_bounds
+    if task.stride_time is None:
+        assert lo - 1e-9 <= sol.time[-1] <= hi + 1e-9
+    else:
+        assert len(sol.time) == 2 * task.nodes + 1
+    tx = sol.coordinate_names.index("pelvis_tx")
+    assert abs((sol.q[-1, tx] - sol.q[0, tx]) / sol.time[-1] - task.speed) < 1e-6
+    c = gait_checks(sol, model)
+    assert c.alternating_single_stance and c.flight_fraction == 0.0, c
