@@ -48,6 +48,9 @@ SOURCES = [
     "musculoskeletal models suggest that diverse healthy and pathological human gaits can emerge "
     "from similar control strategies. J R Soc Interface 16:20190402 — smooth Hunt-Crossley "
     "contact, passive torque parameters, polynomial muscle paths.",
+    "Contact: smooth Hunt-Crossley spheres (SmoothSphereHalfSpaceForce) with the friction, dissipation "
+    "and smoothing parameters of Moco's 2D_gait model; plane-strain modulus 1e7 N/m² chosen by this "
+    "project (2D_gait: 3.07e6) so that predicted walking indents the floor by less than 1 cm.",
     "Weng J. (2023) thesis, Ch. 3.1, 4.1, 4.3.4 — model family: 9 DoF (heel+toe spheres), 11 DoF "
     "(mtp joints, six spheres per foot at heel, 1st/3rd/5th metatarsal heads, hallux, middle toe), "
     "12 DoF (lumbar joint with an ideal ±200 N·m torque actuator).",
