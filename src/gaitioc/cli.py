@@ -167,7 +167,8 @@ def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder
     """Show what gaitioc does today on its embedded default: the thesis's synthetic subject.
 
     Scales gait11dof18musc to 64.9 kg, 1.71 m, leg 0.87 m (thesis Ch. 4.3.1), refits its muscle
-    paths, exports it to OpenSim and checks our dynamics against OpenSim on random states.
+    paths, exports it to OpenSim, checks our dynamics against OpenSim on random states, and predicts
+    the synthetic reference gait of Ch. 4.3.1 (1.2 m/s, 1 Hz stride, all tunable weights 0.5).
     """
     import json
     import time
@@ -186,12 +187,28 @@ def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder
     typer.echo("CasADi dynamics vs OpenSim 4.6 on 50 random states (max relative difference):")
     for name, err in errors.items():
         typer.echo(f"  {name:<24} {err:.2e}")
+    from gaitioc.analysis.gait import gait_checks
+    from gaitioc.ocp.solve import gait_model, predict
+    from gaitioc.ocp.task import GaitTask
+    from gaitioc.ocp.terms import default_weights
+
+    model = gait_model(desc)
+    sol = predict(model, GaitTask(speed=1.2, stride_time=1.0, nodes=15),
+                  default_weights(torso=0.5, com_acc=0.5, slide=0.5, stability=0.5))
+    sol.save(out / "predict")
+    checks = gait_checks(sol, model) if sol.success else None
+    typer.echo(f"predicted half gait cycle at 1.2 m/s: {sol.status}, {sol.iterations} iterations, "
+               f"{sol.solve_time_s:.1f} s" + (f"; stance {checks.stance_fraction['r']:.0%}, peak vertical GRF "
+                                               f"{checks.peak_vertical_grf_bw:.2f} BW, walking: {checks.is_walking()}"
+                                               if checks else ""))
     summary_path = out / "summary.json"
     tmp = summary_path.with_suffix(".tmp")
     tmp.write_text(json.dumps({"model": desc.name, "total_mass": desc.total_mass, "oracle_max_rel_diff": errors,
+                               "prediction": {"status": sol.status, "cost_vector": sol.cost_vector,
+                                              "gait_checks": checks.to_dict() if checks else None},
                                "wall_time_s": time.perf_counter() - t0}, indent=1))
     tmp.replace(summary_path)
-    typer.echo(f"wrote {out}/model.osim, model.json, summary.json")
+    typer.echo(f"wrote {out}/model.osim, model.json, predict/, summary.json")
 
 
 def main(argv: Optional[list[str]] = None) -> None:
