@@ -20,6 +20,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
+from gaitioc.model.scaling import standing_leg_length  # noqa: E402
 from gaitioc.model.description import (  # noqa: E402
     Anthropometry, Body, ContactSphere, Coordinate, Joint, ModelDescription, Muscle,
     PassiveTorque, PathPoint, SplineFunction, TorqueActuator,
@@ -226,21 +227,6 @@ def build(osim: Path) -> dict[str, ModelDescription]:
         d.anthropometry.leg_length = standing_leg_length(d)
         d.validate()
     return out
-
-
-def standing_leg_length(d: ModelDescription) -> float:
-    """Hip joint centre height above the lowest sphere point with every joint angle at zero."""
-    from gaitioc.model.kinematics import body_poses
-
-    poses = body_poses(d, {})
-    hip = poses["femur_r"][:2]
-    lowest = min(poses[c.body][1] + _rot(poses[c.body][2], c.location)[1] - c.radius for c in d.contacts)
-    return float(hip[1] - lowest)
-
-
-def _rot(theta, p):
-    c, s = math.cos(theta), math.sin(theta)
-    return (c * p[0] - s * p[1], s * p[0] + c * p[1])
 
 
 if __name__ == "__main__":

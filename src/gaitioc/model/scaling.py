@@ -181,7 +181,7 @@ def handsfield_force(muscle_name: str, mass: float, height: float, optimal_fiber
 def standing_leg_length(desc: ModelDescription, side: str = "r") -> float:
     """Hip joint centre height above the lowest contact-sphere point with every joint at zero.
 
-    The definition of ``tools/build_presets.py`` (there for the right femur).
+    The leg length of the presets' anthropometry (``tools/build_presets.py``) and of scaling.
     """
     from gaitioc.model.kinematics import body_poses, point_position
 
