@@ -203,3 +203,20 @@ def moco_guess_from_arrays(osim: str | Path, path: str | Path, time, coordinates
                qdot=None if qdot is None else np.asarray(qdot, dtype=float), muscles=list(muscles),
                activation=None if activation is None else np.asarray(activation, dtype=float))
     return Path(out["path"])
+
+
+# -- metabolics --------------------------------------------------------------------------------
+def metabolics(osim: str | Path, coordinates: Sequence[str], muscles: Sequence[str], q, qdot,
+               activation, excitation, muscle_masses=None, ratio_slow_twitch=0.5,
+               timeout: float = DEFAULT_TIMEOUT) -> dict[str, np.ndarray]:
+    """OpenSim's Bhargava2004SmoothedMuscleMetabolics (tanh smoothing, defaults otherwise) at the
+    given states (rows): ``rate`` (n, nm) per-muscle rates (W), ``total`` (n,) incl. the basal
+    rate ``basal``, component totals, ``muscle_mass`` (nm,) and the read-back ``control`` and
+    ``activation`` (see :func:`gaitioc.opensim_backend.worker.task_metabolics`)."""
+    return call("metabolics", timeout=timeout, osim=str(osim), coordinates=list(coordinates),
+                muscles=list(muscles), q=np.atleast_2d(np.asarray(q, dtype=float)),
+                qdot=np.atleast_2d(np.asarray(qdot, dtype=float)),
+                activation=np.atleast_2d(np.asarray(activation, dtype=float)),
+                excitation=np.atleast_2d(np.asarray(excitation, dtype=float)),
+                muscle_masses=None if muscle_masses is None else np.asarray(muscle_masses, dtype=float),
+                ratio_slow_twitch=np.asarray(ratio_slow_twitch, dtype=float))

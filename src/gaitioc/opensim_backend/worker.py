@@ -19,6 +19,8 @@ Tasks (see :mod:`gaitioc.opensim_backend.client` for the calling side):
                   effort_weight, ...} -> solution dict (see :mod:`.moco`)
 ``moco_guess_from_arrays`` {osim, path, time, coordinates, q, qdot, muscles, activation}
                   -> {"path", "columns"} (a states .sto usable as a Moco guess)
+``metabolics``   {osim, coordinates, muscles, q, qdot, activation, excitation, muscle_masses,
+                  ratio_slow_twitch} -> {"rate" (n, nm), "total", ...} (Bhargava2004SmoothedMuscleMetabolics)
 
 Conventions (all arrays in the caller's coordinate / muscle order):
 
@@ -333,6 +335,74 @@ def task_load_states(osim_path, states):
     return {"n_states": traj.getSize(), "n_columns": table.getNumColumns(), "first_coordinates": values}
 
 
+def task_metabolics(osim_path, coordinates, muscles, q, qdot, activation, excitation,
+                    muscle_masses=None, ratio_slow_twitch=0.5, velocity_smoothing=10.0,
+                    power_smoothing=10.0, heat_rate_smoothing=10.0):
+    """Per-muscle metabolic rates of OpenSim's Bhargava2004SmoothedMuscleMetabolics (W).
+
+    A ``Bhargava2004SmoothedMuscleMetabolics`` with every listed muscle is added to the model
+    (use_smoothing = true, tanh smoothing, other properties at their defaults); muscle masses are
+    given explicitly when ``muscle_masses`` is set, else OpenSim's (F_iso/σ)·ρ·l_opt rule is used.
+    Per sample: coordinates and speeds, activations (``setActivation``) and excitations
+    (``Model.setControls`` after realizing Velocity) are set, the model is realized to Dynamics.
+    Returns ``rate`` (n, nm) (``getMuscleMetabolicRate``), ``total`` (n,) (``getTotalMetabolicRate``,
+    basal rate included), ``basal`` (n,), ``activation_rate``, ``maintenance_rate``,
+    ``shortening_rate``, ``mechanical_work_rate`` (n,) (the totals over muscles), ``muscle_mass``
+    (nm,) as OpenSim uses them and the read-back ``control``/``activation`` (n, nm).
+    """
+    nq, nm = len(coordinates), len(muscles)
+    q, qdot = _arr(q, "q", nq), _arr(qdot, "qdot", nq)
+    activation, excitation = _arr(activation, "activation", nm), _arr(excitation, "excitation", nm)
+    n = q.shape[0]
+    if not (qdot.shape[0] == activation.shape[0] == excitation.shape[0] == n):
+        raise ValueError("q, qdot, activation and excitation must have the same number of samples")
+    ratio = np.broadcast_to(np.asarray(ratio_slow_twitch, dtype=float), (nm,))
+    wm = _Model(osim_path, coordinates, muscles)
+    model = wm.model
+    met = osim.Bhargava2004SmoothedMuscleMetabolics()
+    met.setName("metabolics")
+    met.set_use_smoothing(True)
+    met.set_smoothing_type("tanh")
+    met.set_velocity_smoothing(float(velocity_smoothing))
+    met.set_power_smoothing(float(power_smoothing))
+    met.set_heat_rate_smoothing(float(heat_rate_smoothing))
+    for j, (name, mus) in enumerate(zip(muscles, wm.muscles)):
+        mass = float("nan") if muscle_masses is None else float(np.asarray(muscle_masses)[j])
+        met.addMuscle(name, mus, float(ratio[j]), 0.25e6, mass)
+    model.addComponent(met)
+    wm.state = s = model.initSystem()
+    wm.muscles = [wm._muscle(m) for m in muscles]
+    paths = [mus.getAbsolutePathString() for mus in wm.muscles]
+    masses = np.array([met.get_muscle_parameters(j).getMuscleMass() for j in range(nm)])
+    out = {k: np.zeros(n) for k in ("total", "basal", "activation_rate", "maintenance_rate",
+                                     "shortening_rate", "mechanical_work_rate")}
+    out.update(rate=np.zeros((n, nm)), control=np.zeros((n, nm)), activation=np.zeros((n, nm)),
+               muscle_mass=masses)
+    mass_total = model.getTotalMass(s)
+    n_controls = model.getNumControls()
+    for k in range(n):
+        wm.set_qu(q[k], qdot[k])
+        for mus, a in zip(wm.muscles, activation[k]):
+            mus.setActivation(s, float(a))
+        model.realizeVelocity(s)
+        controls = osim.Vector(n_controls, 0.0)
+        for mus, e in zip(wm.muscles, excitation[k]):
+            mus.setControls(osim.Vector(1, float(e)), controls)
+        model.setControls(s, controls)
+        model.realizeDynamics(s)
+        for j, (mus, path) in enumerate(zip(wm.muscles, paths)):
+            out["rate"][k, j] = met.getMuscleMetabolicRate(s, path)
+            out["control"][k, j] = mus.getControl(s)
+            out["activation"][k, j] = mus.getActivation(s)
+        out["total"][k] = met.getTotalMetabolicRate(s)
+        out["basal"][k] = met.get_basal_coefficient() * mass_total ** met.get_basal_exponent()
+        out["activation_rate"][k] = met.getTotalActivationRate(s)
+        out["maintenance_rate"][k] = met.getTotalMaintenanceRate(s)
+        out["shortening_rate"][k] = met.getTotalShorteningRate(s)
+        out["mechanical_work_rate"][k] = met.getTotalMechanicalWorkRate(s)
+    return out
+
+
 TASKS = {
     "load_states": task_load_states,
     "export": task_export,
@@ -342,6 +412,7 @@ TASKS = {
     "moco_predict": task_moco_predict,
     "moco_track": task_moco_track,
     "moco_guess_from_arrays": task_moco_guess_from_arrays,
+    "metabolics": task_metabolics,
 }
 
 
