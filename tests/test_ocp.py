@@ -226,3 +226,18 @@ def test_other_transcriptions_walk(model, task):
     assert abs((sol.q[-1, tx] - sol.q[0, tx]) / sol.time[-1] - task.speed) < 1e-6
     c = gait_checks(sol, model)
     assert c.alternating_single_stance and c.flight_fraction == 0.0, c
+
+
+def test_metabolic_cost_as_the_alternative_to_effort(model, solution):
+    """Ch. 4.2.1: metabolic cost (Bhargava 2004, checked against OpenSim in test_metabolics) in place
+    of effort, weighted to a similar cost value, still converges to walking."""
+    from gaitioc.analysis.gait import gait_checks
+    from gaitioc.ocp.problem import Guess
+
+    weights = {k: v for k, v in WEIGHTS.items() if k != "effort"}
+    weights["metabolic"] = 0.28
+    terms = ("metabolic", "passive", "torso", "com_acc", "slide", "stability")
+    sol = predict(model, TASK, weights, guess=Guess.from_solution(solution), terms=terms)
+    assert sol.success, sol.message
+    assert sol.cost_vector["metabolic"] > 0
+    assert gait_checks(sol, model).alternating_single_stance

@@ -114,6 +114,12 @@ class GaitProblem:
                     com_acceleration=com_a, com_x=com_p[0], bos_x=bos, grf={"r": f_r, "l": f_l},
                     foot_velocity={"r": v_r, "l": v_l}, tracked=tracked, tracked_ref=kref,
                     grf_tracked=grf_tracked, grf_ref=fref, mass=self.mass, leg_length=self.leg_length)
+        if "metabolic" in self.term_names:
+            from dataclasses import replace
+
+            from gaitioc.model.metabolics import metabolic_rate_function
+
+            node = replace(node, metabolic_rate=metabolic_rate_function(m)(e, a, q, qd))
         integrands = ca.vertcat(*[t.integrand(node) for t in self.terms])
         return ca.Function("integrands", [q, qd, qdd, a, e, ea, kref, fref], [integrands])
 

@@ -43,6 +43,7 @@ class Node:
     grf_ref: ca.SX
     mass: float
     leg_length: float
+    metabolic_rate: ca.SX | None = None  # (nm,) W, present when a metabolic term is used
 
 
 class CostTerm:
@@ -119,6 +120,19 @@ class Stability(CostTerm):
         return self.coefficient * ((n.com_x - n.bos_x) / n.leg_length) ** 2
 
 
+class Metabolic(CostTerm):
+    """Whole-body metabolic rate (smoothed Bhargava et al. 2004), dimensionless: ΣĖ/(m g^1.5 l^0.5).
+
+    The alternative to ``effort`` (Ch. 4.2.1: weight 0.35 there gave costs similar to the effort
+    term's; the weight that matches here is a property of the model — measure it).
+    """
+
+    name, coefficient = "metabolic", 1.0
+
+    def integrand(self, n):
+        return self.coefficient * ca.sum1(n.metabolic_rate) / (n.mass * G**1.5 * n.leg_length**0.5)
+
+
 class TorsoEffort(CostTerm):
     """Squared dimensionless lumbar actuator torque: 1e10·τ̂²_torso (eq. 4.13)."""
 
@@ -157,7 +171,7 @@ class TrackGRF(CostTerm):
 
 
 TERMS: dict[str, type[CostTerm]] = {t.name: t for t in (
-    Effort, PassiveTorque, Torso, ComAcceleration, Slide, Stability, TorsoEffort, ControlSquared,
+    Effort, PassiveTorque, Torso, ComAcceleration, Slide, Stability, Metabolic, TorsoEffort, ControlSquared,
     TrackKinematics, TrackGRF)}
 
 #: Terms of eq. 4.1 whose weights are fixed during IOC (Ch. 4.2.1) and the tunable ones.
