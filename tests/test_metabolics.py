@@ -24,27 +24,17 @@ from gaitioc.model.metabolics import (
     fiber_length_dependence,
     metabolic_rate_function,
 )
+from gaitioc.model.verify import random_states
 from gaitioc.opensim_backend import client
 
 N_STATES = 30
 RTOL = 1e-6
 
 
-def _states(desc, n, rng):
-    nq = len(desc.coordinates)
-    q = np.empty((n, nq))
-    for i, c in enumerate(desc.coordinates):
-        lo, hi = c.range
-        if c.name == "pelvis_tilt":
-            lo, hi = np.radians(-20), np.radians(20)
-        elif c.name == "pelvis_tx":
-            lo, hi = 0.0, 1.0
-        elif c.name == "pelvis_ty":
-            lo, hi = 0.65, 0.85
-        q[:, i] = rng.uniform(lo, hi, n)
-    qdot = rng.normal(0.0, 1.0, (n, nq))
-    a = rng.uniform(0.01, 1.0, (n, len(desc.muscles)))
-    e = rng.uniform(0.01, 1.0, (n, len(desc.muscles)))
+def _states(desc, n, seed):
+    """Random states (as the oracle tests draw them) plus random excitations."""
+    q, qdot, _qddot, a = random_states(desc, n, seed)
+    e = np.random.default_rng(seed + 1).uniform(0.01, 1.0, a.shape)
     return q, qdot, a, e
 
 
@@ -81,7 +71,7 @@ def test_metabolic_rates_match_opensim(tmp_path, damping, ratio):
     model = GaitModel(desc)
     osim = client.export_osim(desc, tmp_path / "model.osim")
     ratio = np.linspace(0.2, 0.8, model.nm) if ratio == "varied" else ratio
-    q, qdot, a, e = _states(desc, N_STATES, np.random.default_rng(11))
+    q, qdot, a, e = _states(desc, N_STATES, 11)
     masses = default_muscle_masses(model)
     ref = client.metabolics(osim, model.coordinate_names, model.muscle_names, q, qdot, a, e,
                             muscle_masses=masses, ratio_slow_twitch=ratio)
@@ -104,7 +94,7 @@ def test_opensim_default_muscle_mass_rule(tmp_path):
     desc = load_preset("gait9dof18musc")
     model = GaitModel(desc)
     osim = client.export_osim(desc, tmp_path / "model.osim")
-    q, qdot, a, e = _states(desc, 2, np.random.default_rng(1))
+    q, qdot, a, e = _states(desc, 2, 1)
     ref = client.metabolics(osim, model.coordinate_names, model.muscle_names, q, qdot, a, e)
     assert np.allclose(ref["muscle_mass"], default_muscle_masses(model), rtol=1e-12)
     ours = np.asarray(metabolic_rate_function(model).map(2)(e.T, a.T, q.T, qdot.T)).T

@@ -23,6 +23,7 @@ from gaitioc.model import PRESETS, load_preset
 from gaitioc.model.dynamics import GaitModel
 from gaitioc.model.kinematics import body_poses, point_position
 from gaitioc.model.pathfit import GAIT_BOUNDS, fit_errors
+from gaitioc.model.verify import random_states
 from gaitioc.opensim_backend import client
 
 pytestmark = pytest.mark.oracle
@@ -37,29 +38,10 @@ def case(request, tmp_path_factory):
     return desc, GaitModel(desc), str(osim)
 
 
-def random_states(desc, n, rng):
-    """Joint angles uniform in their ranges, pelvis low enough for foot contact, random speeds."""
-    nq = len(desc.coordinates)
-    q = np.empty((n, nq))
-    for i, c in enumerate(desc.coordinates):
-        lo, hi = c.range
-        if c.name == "pelvis_tilt":
-            lo, hi = np.radians(-20), np.radians(20)
-        elif c.name == "pelvis_tx":
-            lo, hi = 0.0, 1.0
-        elif c.name == "pelvis_ty":
-            lo, hi = 0.65, 0.85
-        q[:, i] = rng.uniform(lo, hi, n)
-    qdot = rng.normal(0.0, 1.0, (n, nq))
-    qddot = rng.normal(0.0, 5.0, (n, nq))
-    a = rng.uniform(0.01, 1.0, (n, len(desc.muscles)))
-    return q, qdot, qddot, a
-
-
 @pytest.fixture(scope="module")
 def evaluated(case):
     desc, model, osim = case
-    q, qdot, qddot, a = random_states(desc, N_STATES, np.random.default_rng(7))
+    q, qdot, qddot, a = random_states(desc, N_STATES, seed=7)
     ref = client.evaluate(osim, model.coordinate_names, model.muscle_names, q, qdot, qddot, a)
     return q, qdot, qddot, a, ref
 
