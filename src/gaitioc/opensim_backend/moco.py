@@ -367,13 +367,8 @@ def _solve(study, solver, guess_states_sto, out_dir: Path):
     return solution, wall
 
 
-def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, out_dir: str,
-            effort_weight: float = 10.0, effort_exponent: float = 3, symmetry: bool = True,
-            guess_states_sto: str | None = None, max_iterations: int = 1000,
-            tolerance: float = 1e-4, constraint_tolerance: float | None = None,
-            transcription: str | None = None, coordinates=None, verbosity: int = 0,
-            name: str = "moco_predict") -> dict:
-    """Predictive half-stride walking: min effort^exponent / displacement at the given speed."""
+def _walking_study(osim_path: str, name: str, speed: float, half_stride_time: float, symmetry: bool):
+    """A MocoStudy of the half stride: model, bounds, speed and symmetry goals (no cost yet)."""
     processor, model = _load_model(osim_path)
     info = _Info(model)
     study = osim.MocoStudy()
@@ -382,6 +377,17 @@ def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, o
     problem.setModelProcessor(processor)
     _set_bounds(problem, info, speed, half_stride_time)
     pairs = _add_common_goals(problem, info, speed, symmetry)
+    return study, problem, info, pairs
+
+
+def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, out_dir: str,
+            effort_weight: float = 10.0, effort_exponent: float = 3, symmetry: bool = True,
+            guess_states_sto: str | None = None, max_iterations: int = 1000,
+            tolerance: float = 1e-4, constraint_tolerance: float | None = None,
+            transcription: str | None = None, coordinates=None, verbosity: int = 0,
+            name: str = "moco_predict") -> dict:
+    """Predictive half-stride walking: min effort^exponent / displacement at the given speed."""
+    study, problem, info, pairs = _walking_study(osim_path, name, speed, half_stride_time, symmetry)
     effort = osim.MocoControlGoal("effort", float(effort_weight))
     effort.setExponent(int(effort_exponent))
     effort.setDivideByDisplacement(True)
@@ -403,14 +409,7 @@ def track(osim_path: str, speed: float, half_stride_time: float, nodes: int, out
           coordinates=None, verbosity: int = 0, name: str = "moco_track") -> dict:
     """Tracking half-stride walking: track coordinate values (+ small effort) with the same
     bounds, symmetry and speed constraints as :func:`predict`."""
-    processor, model = _load_model(osim_path)
-    info = _Info(model)
-    study = osim.MocoStudy()
-    study.setName(name)
-    problem = study.updProblem()
-    problem.setModelProcessor(processor)
-    _set_bounds(problem, info, speed, half_stride_time)
-    pairs = _add_common_goals(problem, info, speed, symmetry)
+    study, problem, info, pairs = _walking_study(osim_path, name, speed, half_stride_time, symmetry)
     ref = _reference_table(info, reference)
     tracking = osim.MocoStateTrackingGoal("tracking", float(tracking_weight))
     tracking.setReference(osim.TableProcessor(ref))
