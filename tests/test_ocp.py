@@ -241,3 +241,31 @@ def test_metabolic_cost_as_the_alternative_to_effort(model, solution):
     assert sol.success, sol.message
     assert sol.cost_vector["metabolic"] > 0
     assert gait_checks(sol, model).alternating_single_stance
+
+
+@pytest.mark.slow
+def test_open_loop_resimulation_of_a_fine_mesh_stays_on_the_trajectory(model):
+    """The issue's re-simulation check, on a mesh fine enough for it: Hermite–Simpson, 50 intervals.
+
+    The optimised excitations (interpolated) drive our explicit dynamics (SciPy Radau) from the
+    optimised initial state over the whole half cycle; joint angles stay within 5° of the collocated
+    trajectory (observed 4.0°, growing towards the end: walking is open-loop unstable). At 15
+    intervals the same check diverges within two intervals, hence the per-interval test above.
+    (About 4–5 minutes on two cores.)
+    """
+    task = GaitTask(speed=1.2, stride_time=1.0, nodes=50, scheme="hermite-simpson")
+    s = predict(model, task, WEIGHTS)
+    assert s.success, s.message
+    f = model.explicit
+    jac = f.factory("explicit_jacobian", ["x", "u"], ["jac:xdot:x"])
+
+    def excitation(t):
+        return np.array([np.interp(t, s.time, s.excitation[:, j]) for j in range(model.nm)])
+
+    x0 = np.concatenate([s.q[0], s.qdot[0], s.activation[0]])
+    sim = solve_ivp(lambda t, x: np.asarray(f(x, excitation(t))).ravel(), (0.0, s.time[-1]), x0, method="Radau",
+                    rtol=1e-6, atol=1e-8, jac=lambda t, x: np.asarray(jac(x, excitation(t))), t_eval=s.time)
+    assert sim.success
+    rot = [i for i, c in enumerate(model.desc.coordinates) if c.kind == "rotational"]
+    drift = float(np.degrees(np.max(np.abs(sim.y[: model.nq][rot].T - s.q[:, rot]))))
+    assert drift < 5.0, f"re-simulated joint angles drift {drift:.2f}° from the collocated trajectory"
