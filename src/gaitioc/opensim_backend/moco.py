@@ -199,6 +199,20 @@ def _apply_guess(solver, guess_sto: str) -> None:
     solver.setGuess(guess)
 
 
+def _table(t, cols: dict) -> "osim.TimeSeriesTable":
+    """A TimeSeriesTable (radians) from times and a label → values mapping."""
+    labels = list(cols)
+    table = osim.TimeSeriesTable()
+    table.setColumnLabels(labels)
+    for k, tk in enumerate(t):
+        row = osim.RowVector(len(labels), 0.0)
+        for j, label in enumerate(labels):
+            row[j] = float(cols[label][k])
+        table.appendRow(float(tk), row)
+    table.addTableMetaDataString("inDegrees", "no")
+    return table
+
+
 def _reference_table(info: _Info, reference) -> osim.TimeSeriesTable:
     """A TimeSeriesTable of coordinate values (columns ``<coordinate path>/value``).
 
@@ -230,16 +244,7 @@ def _reference_table(info: _Info, reference) -> osim.TimeSeriesTable:
         cols = {info.coord_path[n] + "/value": q[:, i] for i, n in enumerate(names)}
     if not cols:
         raise ValueError("reference has no coordinate value columns of this model")
-    labels = list(cols)
-    table = osim.TimeSeriesTable()
-    table.setColumnLabels(labels)
-    for k, tk in enumerate(t):
-        row = osim.RowVector(len(labels), 0.0)
-        for j, l in enumerate(labels):
-            row[j] = float(cols[l][k])
-        table.appendRow(float(tk), row)
-    table.addTableMetaDataString("inDegrees", "no")
-    return table
+    return _table(t, cols)
 
 
 def write_states_sto(osim_path: str, path: str, time_, coordinates, q, qdot=None,
@@ -289,16 +294,7 @@ def _write_guess_from_reference(ref: osim.TimeSeriesTable, path: Path) -> None:
         cols[l] = v
         if l.endswith("/value"):
             cols[l[: -len("value")] + "speed"] = np.gradient(v, t) if len(t) > 1 else np.zeros_like(v)
-    out = osim.TimeSeriesTable()
-    names = list(cols)
-    out.setColumnLabels(names)
-    for k, tk in enumerate(t):
-        row = osim.RowVector(len(names), 0.0)
-        for j, l in enumerate(names):
-            row[j] = float(cols[l][k])
-        out.appendRow(float(tk), row)
-    out.addTableMetaDataString("inDegrees", "no")
-    osim.STOFileAdapter.write(out, str(path))
+    osim.STOFileAdapter.write(_table(t, cols), str(path))
 
 
 def _result(solution: osim.MocoSolution, wall: float, info: _Info, coordinates, out_sto: Path,
