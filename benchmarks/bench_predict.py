@@ -6,9 +6,12 @@
 Both solve the half gait cycle of gait11dof18musc at 1.2 m/s, 1 s stride, with the goals Moco can
 express: effort (excitations cubed, divided by distance) + average speed + left/right symmetry
 (predictive), and joint-angle tracking + squared excitations (tracking). Ours: trapezoidal
-collocation with exact derivatives; Moco: MocoCasADiSolver (Hermite–Simpson, finite-difference
+collocation with exact derivatives; Moco: MocoCasADiSolver (trapezoidal as well, finite-difference
 derivatives of the OpenSim model) in its own process. Both start from the same guess: our
-cold-start solution. Wall times are of the solve only (ours: IPOPT; Moco: ``study.solve()``).
+cold-start solution. Ours runs on one thread; Moco by default on all hardware threads (its
+finite-difference Jacobians parallelise over mesh points), which favours Moco; ``--moco-parallel 0``
+makes it single-threaded too (about 45 minutes per capped prediction here). Keep the machine idle
+while timing. Wall times are of the solve only (ours: IPOPT; Moco: ``study.solve()``).
 """
 from __future__ import annotations
 
@@ -52,13 +55,15 @@ def _similarity(a_time, a_q, b_time, b_q):
     return rmse, r
 
 
-def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100)) -> dict:
+def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=None,
+         moco_max_iterations=MOCO_MAX_ITERATIONS) -> dict:
     desc = load_preset("gait11dof18musc")
     model = gait_model(desc)
     task = GaitTask(speed=SPEED, stride_time=STRIDE, nodes=nodes)
     guess = cold_start(model, task)
     joints = [n for n in model.coordinate_names if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))]
-    out: dict = {"preset": desc.name, "speed": SPEED, "stride_time": STRIDE, "nodes": nodes, "runs": runs}
+    out: dict = {"preset": desc.name, "speed": SPEED, "stride_time": STRIDE, "nodes": nodes, "runs": runs,
+                 "moco_parallel": moco_parallel, "moco_max_iterations": moco_max_iterations}
 
     pred = [_ours(model, task, EFFORT_ONLY, {"effort": 1.0}, guess) for _ in range(runs)]
     ref_sol = pred[0]
@@ -86,20 +91,24 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100)) -> dict:
                     if name == "predictive":
                         r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=10.0,
                                                 guess_states_sto=str(guess_sto), transcription="trapezoidal",
-                                                coordinates=joints, max_iterations=MOCO_MAX_ITERATIONS)
+                                                coordinates=joints, max_iterations=moco_max_iterations,
+                                                parallel=moco_parallel)
                     else:
                         r = client.moco_track(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp,
                                               reference={"time": reference.time, "coordinates": joints,
                                                          "q": np.stack([reference.coordinates[n] for n in joints], 1)},
                                               guess_states_sto=str(guess_sto), transcription="trapezoidal",
-                                              coordinates=joints, max_iterations=MOCO_MAX_ITERATIONS)
+                                              coordinates=joints, max_iterations=moco_max_iterations,
+                                              parallel=moco_parallel)
                     res.append(r)
                 ours = (pred if name == "predictive" else trk)[0]
                 rmse, r_ = _similarity(ours.time, ours.q[:, idx], res[0]["time"], np.asarray(res[0]["q"]))
                 o = out[name]
                 o.update(moco_s=statistics.median(r["wall_s"] for r in res),
                          moco_iterations=int(statistics.median(r["iterations"] for r in res)),
-                         moco_success=bool(res[0]["success"]), rmse_deg=rmse, pearson_r=r_)
+                         moco_success=bool(res[0]["success"]), rmse_deg=rmse, pearson_r=r_,
+                         moco_runs_s=[r["wall_s"] for r in res], ours_runs_s=[s.solve_time_s for s in
+                                                                               (pred if name == "predictive" else trk)])
                 o["ratio"] = o["moco_s"] / o["ours_s"]
 
     scaling_out = {}
@@ -119,5 +128,10 @@ if __name__ == "__main__":
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--moco", action="store_true", help="also run OpenSim Moco (tens of minutes per solve)")
     ap.add_argument("--no-scaling", action="store_true", help="skip the node-count scaling runs")
+    ap.add_argument("--moco-parallel", type=int, default=None,
+                    help="Moco's thread setting: default all hardware threads; 0 one thread, like ours")
+    ap.add_argument("--moco-max-iterations", type=int, default=MOCO_MAX_ITERATIONS,
+                    help="IPOPT iteration cap of Moco's solves (a capped run's time is a lower bound)")
     args = ap.parse_args()
-    print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else (15, 25, 50, 100)), indent=1))
+    print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else (15, 25, 50, 100),
+                          args.moco_parallel, args.moco_max_iterations), indent=1))

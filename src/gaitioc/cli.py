@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 from typing import Optional
 
+import numpy as np
 import typer
 
 from gaitioc.errors import GaitiocError
@@ -162,53 +163,191 @@ def track_cmd(reference: list[Path] = typer.Option(..., "--reference",
     _write_solution(track(model, task, w, ref), model, out, full_cycle)
 
 
-@app.command("demo")
-def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder.")) -> None:
-    """Show what gaitioc does today on its embedded default: the thesis's synthetic subject.
+def _load_ioc_reference(reference: list[Path], stride_time: float):
+    from gaitioc.ioc.reference import fold_half_cycle
+    from gaitioc.ocp.reference import Reference
 
-    Scales gait11dof18musc to 64.9 kg, 1.71 m, leg 0.87 m (thesis Ch. 4.3.1), refits its muscle
-    paths, exports it to OpenSim, checks our dynamics against OpenSim on random states, and predicts
-    the synthetic reference gait of Ch. 4.3.1 (1.2 m/s, 1 Hz stride, all tunable weights 0.5).
+    if len(reference) != 2:
+        raise GaitiocError("--reference takes a coordinates .sto/.mot and a GRF .sto/.mot (repeat the option)")
+    for f in reference:
+        if not f.is_file():
+            raise GaitiocError(f"reference file not found: {f}")
+    return fold_half_cycle(Reference.from_files(reference[0], reference[1]), stride_time)
+
+
+def _floats(text: str, what: str) -> list[float]:
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise GaitiocError(f"{what} must be comma-separated numbers, got '{text}'") from None
+    if not values or not all(np.isfinite(values)):
+        raise GaitiocError(f"{what} must be finite numbers, got '{text}'")
+    return values
+
+
+def _progress_printer(label: str = ""):
+    """A callback printing one line per IOC update: update, J_outer and the weights."""
+    def show(record: dict) -> None:
+        w = " ".join(f"{k}={v:.3f}" for k, v in (record.get("next_weights") or record["weights"]).items())
+        j = record.get("j_outer")
+        fit = record.get("fitness")
+        score = (f"J_outer={j:+.3e}" if j is not None else f"fitness={fit:.4f}" if fit is not None else "failed")
+        typer.echo(f"{label}update {record['update']:>3}  {score}  {w}  "
+                   f"[{record['dc_evaluations']} DC, {record['wall_time_s']:.0f} s]")
+    return show
+
+
+@app.command("ioc")
+def ioc_cmd(out: Path = OutOpt,
+            reference: list[Path] = typer.Option(None, "--reference",
+                                                 help="Full-cycle coordinates .sto/.mot, then GRF .sto/.mot (repeat)."),
+            speed: Optional[float] = typer.Option(None, "--speed", help="Average walking speed (m/s)."),
+            stride_time: Optional[float] = typer.Option(None, "--stride-time", help="Stride time (s)."),
+            nodes: int = NodesOpt, preset: str = PresetOpt, description: Optional[Path] = DescOpt,
+            mass: Optional[float] = MassOpt, height: Optional[float] = HeightOpt,
+            leg_length: Optional[float] = LegOpt,
+            init: str = typer.Option("1,1,1,1", "--init", help="Initial tunable weights, comma-separated."),
+            tunable: str = typer.Option("torso,com_acc,slide,stability", "--tunable",
+                                        help="The tuned terms of J_inner (effort and passive stay 1)."),
+            method: str = typer.Option("arioc", "--method", help="arioc | ga"),
+            max_updates: int = typer.Option(100, "--max-updates", help="AR-IOC updates / GA generations at most."),
+            learning_rate: Optional[float] = typer.Option(None, "--learning-rate", help="AR-IOC η."),
+            momentum: Optional[float] = typer.Option(None, "--momentum", help="AR-IOC momentum β."),
+            population: int = typer.Option(40, "--population", help="GA population."),
+            workers: int = typer.Option(2, "--workers", help="Worker processes for the inner solves."),
+            resume: bool = typer.Option(False, "--resume", help="Continue the run in --out from its checkpoint."),
+            report: bool = typer.Option(True, "--report/--no-report", help="Write the report folder at the end.")) -> None:
+    """Recover cost weights from a reference gait by AR-IOC (Alg. 2) or the GA baseline."""
+    from dataclasses import replace
+
+    from gaitioc.ioc import checkpoint as ck
+    from gaitioc.ioc.arioc import ARIOCConfig, run_arioc
+    from gaitioc.ioc.inner import InnerSetup, make_consistent
+
+    if method not in ("arioc", "ga"):
+        raise GaitiocError(f"--method must be arioc or ga, got '{method}'")
+    if resume:
+        setup = ck.load_setup(out)
+        run = ck.read_json(out / ck.RUN_FILE)
+        omega0 = [run["init"][n] for n in setup.tunable]
+        method = run["method"]
+    else:
+        if not reference:
+            raise GaitiocError("--reference is required (a coordinates file and a GRF file) unless --resume")
+        if speed is None or stride_time is None:
+            raise GaitiocError("--speed and --stride-time are required")
+        names = tuple(n.strip() for n in tunable.split(",") if n.strip())
+        omega0 = _floats(init, "--init")
+        if len(omega0) != len(names):
+            raise GaitiocError(f"--init has {len(omega0)} weights for {len(names)} tunable terms ({', '.join(names)})")
+        if any(w < 0 for w in omega0):
+            raise GaitiocError(f"initial weights must be non-negative, got {init}")
+        task = _task(speed, stride_time, nodes, "trapezoidal")
+        raw = _load_ioc_reference(reference, stride_time)
+        desc = resolve_model(preset, description, mass, height, leg_length)
+        from gaitioc.ocp.solve import gait_model
+        from gaitioc.ocp.terms import TERMS
+
+        unknown = [n for n in names if n not in TERMS]
+        if unknown:
+            raise GaitiocError(f"unknown tunable term(s) {unknown} (known: {', '.join(TERMS)})")
+        model = gait_model(desc)
+        typer.echo("making the reference dynamically consistent (J_t, eq. 4.11) ...")
+        consistent = make_consistent(model, task, raw)
+        if not consistent.success:
+            raise GaitiocError(f"the reference tracking problem J_t failed ({consistent.status}); check the "
+                               "reference's speed, stride time and units")
+        fixed = {"effort": 1.0, "passive": 1.0}
+        if model.n_actuators and "torso_effort" not in names:
+            fixed["torso_effort"] = 1.0
+        setup = InnerSetup(desc, task, consistent, names, fixed)
+    try:
+        if method == "arioc":
+            config = ARIOCConfig(max_updates=max_updates, workers=workers)
+            if resume:
+                config = ARIOCConfig(**{**ck.read_json(out / ck.RUN_FILE)["config"], "max_updates": max_updates,
+                                        "workers": workers})
+            if learning_rate is not None:
+                config = replace(config, learning_rate=learning_rate)
+            if momentum is not None:
+                config = replace(config, momentum=momentum)
+            result = run_arioc(setup, omega0, out, config, resume=resume, progress=_progress_printer())
+        else:
+            from gaitioc.ioc.ga import GAConfig, run_ga
+
+            config = GAConfig(population=population, generations=max_updates, workers=workers)
+            if resume:
+                config = GAConfig(**{**ck.read_json(out / ck.RUN_FILE)["config"], "generations": max_updates,
+                                     "workers": workers})
+            result = run_ga(setup, out, config, resume=resume, progress=_progress_printer())
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted; the last finished update is checkpointed: gaitioc ioc --resume --out {out}", err=True)
+        raise typer.Exit(130)
+    typer.echo(result.message)
+    typer.echo("weights: " + ", ".join(f"{k}={v:.3f}" for k, v in result.weights.items())
+               + f"  ({result.dc_evaluations} DC evaluations, {result.wall_time_s:.0f} s)")
+    if report:
+        from gaitioc.analysis.report import build_report
+
+        typer.echo(f"report: {build_report(out)}")
+
+
+@app.command("report")
+def report_cmd(run_dir: Path = typer.Argument(..., help="An IOC run folder (from gaitioc ioc or demo)."),
+               out: Optional[Path] = typer.Option(None, "--out", help="Report folder (default RUN_DIR/report).")) -> None:
+    """Rebuild the report (figures, animation, tables) of an IOC run."""
+    from gaitioc.analysis.report import build_report
+
+    if not run_dir.is_dir():
+        raise GaitiocError(f"run folder not found: {run_dir}")
+    typer.echo(f"report: {build_report(run_dir, out)}")
+
+
+@app.command("demo")
+def demo(out: Path = typer.Option(Path("out/demo"), "--out", help="Output folder."),
+         quick: bool = typer.Option(False, "--quick", help="One initialisation, at most 40 updates (a few minutes)."),
+         max_updates: int = typer.Option(100, "--max-updates", help="Updates per trial at most."),
+         workers: int = typer.Option(2, "--workers", help="Worker processes for the two solves of an update."),
+         check: bool = typer.Option(True, "--check/--no-check", help="Check our dynamics against OpenSim first.")) -> None:
+    """The synthetic weight-recovery experiment of the thesis (Ch. 4.3.1, Table 4.1).
+
+    Scales gait11dof18musc to 64.9 kg, 1.71 m, leg 0.87 m, predicts a reference gait at 1.2 m/s and
+    1 Hz stride with all four tunable weights 0.5, and recovers them by AR-IOC from [2.5]*4,
+    [0.1]*4 and [0.1, 0.1, 2.5, 2.5]. Writes one run folder and report per trial, and
+    summary.json. Re-running continues unfinished trials from their checkpoints.
     """
-    import json
     import time
 
+    from gaitioc.analysis.report import build_report, trials_table
+    from gaitioc.ioc.arioc import ARIOCConfig
+    from gaitioc.ioc.synthetic import SUBJECT, THESIS_INITS, SyntheticExperiment
     from gaitioc.model.summary import summary
-    from gaitioc.model.verify import compare_with_opensim
-    from gaitioc.opensim_backend.client import export_osim
+    from gaitioc.ocp.task import GaitTask
 
     t0 = time.perf_counter()
-    desc = resolve_model("gait11dof18musc", None, 64.9, 1.71, 0.87)
-    typer.echo(summary(desc))
     out.mkdir(parents=True, exist_ok=True)
-    export_osim(desc, str(out / "model.osim"))
+    desc = resolve_model("gait11dof18musc", None, SUBJECT["mass"], SUBJECT["height"], SUBJECT["leg_length"])
+    typer.echo(summary(desc))
     desc.save(out / "model.json")
-    errors = compare_with_opensim(desc, n=50)
-    typer.echo("CasADi dynamics vs OpenSim 4.6 on 50 random states (max relative difference):")
-    for name, err in errors.items():
-        typer.echo(f"  {name:<24} {err:.2e}")
-    from gaitioc.analysis.gait import gait_checks
-    from gaitioc.ocp.solve import gait_model, predict
-    from gaitioc.ocp.task import GaitTask
-    from gaitioc.ocp.terms import default_weights
+    if check:
+        from gaitioc.model.verify import compare_with_opensim
+        from gaitioc.opensim_backend.client import export_osim
 
-    model = gait_model(desc)
-    sol = predict(model, GaitTask(speed=1.2, stride_time=1.0, nodes=15),
-                  default_weights(torso=0.5, com_acc=0.5, slide=0.5, stability=0.5))
-    sol.save(out / "predict")
-    checks = gait_checks(sol, model) if sol.success else None
-    typer.echo(f"predicted half gait cycle at 1.2 m/s: {sol.status}, {sol.iterations} iterations, "
-               f"{sol.solve_time_s:.1f} s" + (f"; stance {checks.stance_fraction['r']:.0%}, peak vertical GRF "
-                                               f"{checks.peak_vertical_grf_bw:.2f} BW, walking: {checks.is_walking()}"
-                                               if checks else ""))
-    summary_path = out / "summary.json"
-    tmp = summary_path.with_suffix(".tmp")
-    tmp.write_text(json.dumps({"model": desc.name, "total_mass": desc.total_mass, "oracle_max_rel_diff": errors,
-                               "prediction": {"status": sol.status, "cost_vector": sol.cost_vector,
-                                              "gait_checks": checks.to_dict() if checks else None},
-                               "wall_time_s": time.perf_counter() - t0}, indent=1))
-    tmp.replace(summary_path)
-    typer.echo(f"wrote {out}/model.osim, model.json, predict/, summary.json")
+        export_osim(desc, str(out / "model.osim"))
+        errors = compare_with_opensim(desc, n=50)
+        typer.echo("CasADi dynamics vs OpenSim 4.6 on 50 random states (max relative difference): "
+                   + ", ".join(f"{k} {v:.1e}" for k, v in errors.items()))
+    inits = THESIS_INITS[:1] if quick else THESIS_INITS
+    config = ARIOCConfig(max_updates=min(max_updates, 40) if quick else max_updates, workers=workers)
+    experiment = SyntheticExperiment(desc, GaitTask(speed=1.2, stride_time=1.0, nodes=15))
+    typer.echo(f"AR-IOC on the synthetic reference (desired weights {list(experiment.desired)}), "
+               f"{len(inits)} initialisation(s), at most {config.max_updates} updates each")
+    result = experiment.run(out, inits, config,
+                            progress=lambda k, r: _progress_printer(f"trial {k} ")(r) if r["update"] % 5 == 0 else None)
+    for trial in result["trials"]:
+        build_report(out / trial["folder"])
+    typer.echo(trials_table(result["trials"]))
+    typer.echo(f"wrote {out}/summary.json and trial_*/report/ ({time.perf_counter() - t0:.0f} s in all)")
 
 
 def main(argv: Optional[list[str]] = None) -> None:

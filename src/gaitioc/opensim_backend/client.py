@@ -125,7 +125,7 @@ MOCO_TIMEOUT = 3600.0
 
 def _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, tolerance,
                  constraint_tolerance, transcription, symmetry, guess_states_sto, coordinates,
-                 verbosity) -> dict:
+                 verbosity, parallel) -> dict:
     Path(out_dir).mkdir(parents=True, exist_ok=True)
     return dict(osim=str(Path(osim).resolve()), speed=float(speed),
                 half_stride_time=float(half_stride_time), nodes=int(nodes),
@@ -134,7 +134,8 @@ def _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, 
                 constraint_tolerance=None if constraint_tolerance is None else float(constraint_tolerance),
                 transcription=transcription, symmetry=bool(symmetry),
                 guess_states_sto=None if guess_states_sto is None else str(Path(guess_states_sto).resolve()),
-                coordinates=None if coordinates is None else list(coordinates), verbosity=int(verbosity))
+                coordinates=None if coordinates is None else list(coordinates), verbosity=int(verbosity),
+                parallel=None if parallel is None else int(parallel))
 
 
 def moco_predict(osim: str | Path, speed: float, half_stride_time: float, nodes: int,
@@ -143,12 +144,13 @@ def moco_predict(osim: str | Path, speed: float, half_stride_time: float, nodes:
                  max_iterations: int = 1000, tolerance: float = 1e-4,
                  constraint_tolerance: float | None = None, transcription: str | None = None,
                  coordinates: Sequence[str] | None = None, verbosity: int = 0,
-                 timeout: float = MOCO_TIMEOUT) -> dict:
+                 parallel: int | None = None, timeout: float = MOCO_TIMEOUT) -> dict:
     """Moco predictive half-stride walking (effort^exponent / distance at ``speed``, time fixed to
     ``half_stride_time``, symmetry and average-speed endpoint constraints; see
     :mod:`gaitioc.opensim_backend.moco`). ``nodes``: mesh intervals; ``transcription``:
     None (Moco default, hermite-simpson) or "trapezoidal"; ``constraint_tolerance`` defaults to
-    ``tolerance``.
+    ``tolerance``; ``parallel``: Moco's thread setting (None: its default, all hardware threads;
+    0: one thread).
 
     Returns wall_s (``study.solve()`` only), solver_duration_s, iterations, success, status,
     objective, states_sto (the written solution), time (n,), coordinates, q (n, k), qdot (n, k),
@@ -156,7 +158,7 @@ def moco_predict(osim: str | Path, speed: float, half_stride_time: float, nodes:
     """
     payload = _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, tolerance,
                            constraint_tolerance, transcription, symmetry, guess_states_sto,
-                           coordinates, verbosity)
+                           coordinates, verbosity, parallel)
     return call("moco_predict", timeout=timeout, effort_weight=float(effort_weight),
                 effort_exponent=int(effort_exponent), **payload)
 
@@ -168,7 +170,7 @@ def moco_track(osim: str | Path, speed: float, half_stride_time: float, nodes: i
                max_iterations: int = 1000, tolerance: float = 1e-4,
                constraint_tolerance: float | None = None, transcription: str | None = None,
                coordinates: Sequence[str] | None = None, verbosity: int = 0,
-               timeout: float = MOCO_TIMEOUT) -> dict:
+               parallel: int | None = None, timeout: float = MOCO_TIMEOUT) -> dict:
     """Moco tracking half-stride walking: MocoStateTrackingGoal on coordinate values (weight
     ``tracking_weight``) + MocoControlGoal (``effort_weight``, exponent ``effort_exponent``), with
     the bounds, symmetry and speed constraints of :func:`moco_predict`.
@@ -180,7 +182,7 @@ def moco_track(osim: str | Path, speed: float, half_stride_time: float, nodes: i
     """
     payload = _moco_common(osim, speed, half_stride_time, nodes, out_dir, max_iterations, tolerance,
                            constraint_tolerance, transcription, symmetry, guess_states_sto,
-                           coordinates, verbosity)
+                           coordinates, verbosity, parallel)
     if isinstance(reference, (str, Path)):
         ref = str(Path(reference).resolve())
     else:

@@ -158,8 +158,13 @@ def _add_common_goals(problem: osim.MocoProblem, info: _Info, speed: float, symm
 
 
 def _configure_solver(study: osim.MocoStudy, nodes: int, transcription: str, max_iterations: int,
-                      tolerance: float, constraint_tolerance: float, verbosity: int):
+                      tolerance: float, constraint_tolerance: float, verbosity: int,
+                      parallel: int | None = None):
+    """``parallel``: None keeps Moco's default (all hardware threads, or the
+    OPENSIM_MOCO_PARALLEL environment variable); 0 solves on one thread."""
     solver = study.initCasADiSolver()
+    if parallel is not None:
+        solver.set_parallel(int(parallel))
     solver.set_num_mesh_intervals(int(nodes))
     if transcription:
         solver.set_transcription_scheme(str(transcription))
@@ -381,7 +386,7 @@ def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, o
             guess_states_sto: str | None = None, max_iterations: int = 1000,
             tolerance: float = 1e-4, constraint_tolerance: float | None = None,
             transcription: str | None = None, coordinates=None, verbosity: int = 0,
-            name: str = "moco_predict") -> dict:
+            name: str = "moco_predict", parallel: int | None = None) -> dict:
     """Predictive half-stride walking: min effort^exponent / displacement at the given speed."""
     study, problem, info, pairs = _walking_study(osim_path, name, speed, half_stride_time, symmetry)
     effort = osim.MocoControlGoal("effort", float(effort_weight))
@@ -390,7 +395,7 @@ def predict(osim_path: str, speed: float, half_stride_time: float, nodes: int, o
     problem.addGoal(effort)
     solver = _configure_solver(study, nodes, transcription, max_iterations, tolerance,
                                tolerance if constraint_tolerance is None else constraint_tolerance,
-                               verbosity)
+                               verbosity, parallel)
     out_dir = Path(out_dir).resolve()
     solution, wall = _solve(study, solver, guess_states_sto, out_dir)
     out = out_dir / f"{name}_solution.sto"
@@ -402,7 +407,8 @@ def track(osim_path: str, speed: float, half_stride_time: float, nodes: int, out
           effort_exponent: float = 2, symmetry: bool = True, guess_states_sto: str | None = None,
           guess_from_reference: bool = True, max_iterations: int = 1000, tolerance: float = 1e-4,
           constraint_tolerance: float | None = None, transcription: str | None = None,
-          coordinates=None, verbosity: int = 0, name: str = "moco_track") -> dict:
+          coordinates=None, verbosity: int = 0, name: str = "moco_track",
+          parallel: int | None = None) -> dict:
     """Tracking half-stride walking: track coordinate values (+ small effort) with the same
     bounds, symmetry and speed constraints as :func:`predict`."""
     study, problem, info, pairs = _walking_study(osim_path, name, speed, half_stride_time, symmetry)
@@ -416,7 +422,7 @@ def track(osim_path: str, speed: float, half_stride_time: float, nodes: int, out
     problem.addGoal(effort)
     solver = _configure_solver(study, nodes, transcription, max_iterations, tolerance,
                                tolerance if constraint_tolerance is None else constraint_tolerance,
-                               verbosity)
+                               verbosity, parallel)
     guess_path = guess_states_sto
     out_dir_p = Path(out_dir).resolve()
     if guess_path is None and guess_from_reference:

@@ -1,0 +1,178 @@
+"""IOC run report: files, numbers and errors, on a hand-made run folder (no optimisation solved)."""
+import json
+
+import numpy as np
+import pytest
+
+from gaitioc.analysis import report as report_module
+from gaitioc.analysis.report import build_report, trial_from_report, trials_table
+from gaitioc.errors import GaitiocError
+from gaitioc.ioc import checkpoint as ck
+from gaitioc.model import load_preset
+from gaitioc.ocp.solution import Solution, coordinate_joints_of
+from gaitioc.ocp.terms import G
+
+TUNABLE = ["torso", "com_acc", "slide", "stability"]
+DESIRED = {"torso": 1.0, "com_acc": 0.5, "slide": 2.0, "stability": 0.25}
+HISTORY_WEIGHTS = [[2.0, 1.0, 1.0, 1.0], [1.5, 0.8, 1.6, 0.6], [1.2, 0.6, 1.8, 0.4]]
+RECOVERED = [1.1, 0.55, 1.9, 0.3]
+HIP_OFFSET = 0.1  # rad
+GRF_Y_OFFSET = 30.0  # N
+
+
+@pytest.fixture(scope="module")
+def desc():
+    return load_preset("gait11dof18musc")
+
+
+def half_cycle(desc, n=11):
+    """A smooth walking-like half cycle on the preset's names (angles in rad, GRF in N)."""
+    coords, muscles = desc.coordinate_names, desc.muscle_names
+    time = np.linspace(0.0, 0.55, n)
+    s = np.linspace(0.0, 1.0, n)
+    q = np.zeros((n, len(coords)))
+    for side, phase in (("r", 0.0), ("l", np.pi)):
+        q[:, coords.index(f"hip_flexion_{side}")] = 0.4 * np.cos(np.pi * s + phase)
+        q[:, coords.index(f"knee_angle_{side}")] = -0.3 - 0.3 * np.sin(np.pi * s + phase)
+        q[:, coords.index(f"ankle_angle_{side}")] = 0.1 * np.sin(2 * np.pi * s + phase)
+    q[:, coords.index("pelvis_tx")] = 1.3 * time
+    q[:, coords.index("pelvis_ty")] = 0.92 + 0.01 * np.sin(2 * np.pi * s)
+    act = 0.05 + 0.4 * np.sin(np.pi * s)[:, None] ** 2 * np.linspace(0.2, 1.0, len(muscles))
+    fy_r = 700.0 * np.sin(np.pi * s) + 10.0
+    fy_l = 700.0 * np.cos(np.pi * s / 2) ** 2 + 10.0
+    grf = {"r": np.column_stack([60.0 * np.sin(2 * np.pi * s), fy_r, 0.1 + 0.5 * s]),
+           "l": np.column_stack([-40.0 * np.cos(np.pi * s), fy_l, -0.3 + 0.2 * s])}
+    zeros = np.zeros_like(q)
+    return Solution(
+        time=time, coordinate_names=coords, muscle_names=muscles, actuator_names=[], q=q, qdot=zeros,
+        qddot=zeros, activation=act, excitation=act, actuator_controls=np.zeros((n, 0)), grf=grf,
+        cost_vector={"effort": 1.0}, weights={"effort": 1.0}, objective=1.0, status="Solve_Succeeded",
+        success=True, iterations=10, solve_time_s=1.0, max_constraint_violation=1e-9,
+        task={"speed": 1.3, "stride_time": 1.1, "nodes": n, "scheme": "trapezoidal", "cycle": "half"},
+        model_name=desc.name, coordinate_joints=coordinate_joints_of(desc))
+
+
+def offset(sol, hip=0.0, grf_y=0.0):
+    """``sol`` with both hips and both vertical GRFs shifted: the full-cycle right leg shifts too."""
+    q = sol.q.copy()
+    for side in "rl":
+        q[:, sol.coordinate_names.index(f"hip_flexion_{side}")] += hip
+    grf = {s: sol.grf[s] + np.array([0.0, grf_y, 0.0]) for s in "rl"}
+    return Solution(**{**sol.__dict__, "q": q, "grf": grf})
+
+
+def make_run(path, desc, desired=True, finished=True, method="arioc", predict=True, history=True, predict_update=3):
+    path.mkdir(parents=True, exist_ok=True)
+    reference = half_cycle(desc)
+    desc.save(path / "model.json")
+    ck.save_solution(path / "reference", reference)
+    ck.write_json(path / ck.RUN_FILE, {
+        "method": method, "config": {}, "task": reference.task, "tunable": TUNABLE,
+        "fixed": {"effort": 1.0, "passive": 1.0}, "init": dict(zip(TUNABLE, HISTORY_WEIGHTS[0])),
+        "desired": DESIRED if desired else None, "body_mass": desc.total_mass,
+        "leg_length": desc.anthropometry.leg_length, "model_name": desc.name})
+    if method == "arioc":
+        nexts = HISTORY_WEIGHTS[1:] + [RECOVERED]
+        records = [{"update": k + 1, "weights": dict(zip(TUNABLE, w)), "next_weights": dict(zip(TUNABLE, nw)),
+                    "ok": True, "j_outer": 1.0 / (k + 1), "dc_evaluations": 2 * (k + 1),
+                    "wall_time_s": 10.0 * (k + 1)} for k, (w, nw) in enumerate(zip(HISTORY_WEIGHTS, nexts))]
+    else:
+        records = [{"update": k + 1, "weights": dict(zip(TUNABLE, w)), "fitness": 1.0 / (k + 1),
+                    "dc_evaluations": 8 * (k + 1), "wall_time_s": 20.0 * (k + 1)}
+                   for k, w in enumerate(HISTORY_WEIGHTS)]
+    if history:
+        ck.write_json(path / ck.HISTORY_FILE, records)
+    if predict:
+        pred = offset(reference, HIP_OFFSET, GRF_Y_OFFSET)
+        pred.weights = {"effort": 1.0, "passive": 1.0} | dict(zip(TUNABLE, HISTORY_WEIGHTS[predict_update - 1]))
+        ck.save_solution(path / "last" / "predict", pred)
+        ck.save_solution(path / "last" / "track", reference)
+    if finished:
+        ck.write_json(path / ck.RESULT_FILE, {
+            "method": method, "weights": dict(zip(TUNABLE, RECOVERED)), "converged": True, "updates": 3,
+            "dc_evaluations": 6, "wall_time_s": 30.0, "message": "converged after 3 updates"})
+    return path
+
+
+def test_report_of_an_arioc_run(tmp_path, desc):
+    run = make_run(tmp_path / "run", desc)
+    out = build_report(run)
+    assert out == run / "report"
+    report = json.loads((out / "report.json").read_text())  # strict JSON: no NaN tokens
+    expected_files = ["weights.png", "weight_error.png", "gait.png", "activations.png", "gait.gif",
+                      "report.json", "report.md"]
+    assert report["files"] == expected_files
+    for name in expected_files:
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "gait.gif").read_bytes()[:6] == b"GIF89a"
+
+    errors = {n: abs(w - DESIRED[n]) for n, w in zip(TUNABLE, RECOVERED)}
+    assert report["weights"] == dict(zip(TUNABLE, RECOVERED))
+    assert report["desired"] == DESIRED and report["init"] == dict(zip(TUNABLE, HISTORY_WEIGHTS[0]))
+    assert report["abs_error"] == pytest.approx(errors)
+    assert report["max_abs_error"] == pytest.approx(max(errors.values()))  # 0.1 (slide)
+    assert (report["updates"], report["dc_evaluations"], report["wall_time_s"]) == (3, 6, 30.0)
+    assert report["converged"] is True and report["method"] == "arioc" and report["predict"]["update"] == 3
+
+    rmse, r = report["metrics"]["rmse"], report["metrics"]["pearson_r"]
+    assert rmse["hip"] == pytest.approx(HIP_OFFSET, rel=1e-9)
+    assert rmse["grf_y"] == pytest.approx(GRF_Y_OFFSET / (desc.total_mass * G), rel=1e-9)
+    for key in ("knee", "ankle", "grf_x"):
+        assert rmse[key] == pytest.approx(0.0, abs=1e-12), key
+    for key in r:  # offsets do not change the shape
+        assert r[key] == pytest.approx(1.0, abs=1e-12), key
+
+    md = (out / "report.md").read_text()
+    assert "| slide | 1 | 1.9 | 2 | 0.1 |" in md
+    assert "![gait.gif](gait.gif)" in md and "converged after 3 updates" in md
+
+
+def test_report_of_an_interrupted_run_without_desired_weights_or_pillow(tmp_path, desc, monkeypatch):
+    monkeypatch.setattr(report_module, "_pillow_available", lambda: False)
+    run = make_run(tmp_path / "ga", desc, desired=False, finished=False, method="ga", predict_update=2)
+    out = build_report(run, tmp_path / "elsewhere")
+    assert out == tmp_path / "elsewhere"
+    report = json.loads((out / "report.json").read_text())
+    assert not (out / "weight_error.png").exists() and "weight_error.png" not in report["files"]
+    assert not (out / "gait.gif").exists() and "gait.gif" not in report["files"]
+    assert report["notes"] == ["gait.gif not written: Pillow is not installed"]
+    assert report["max_abs_error"] is None and report["desired"] is None
+    assert report["converged"] is False and report["finished"] is False
+    assert report["weights"] == dict(zip(TUNABLE, HISTORY_WEIGHTS[-1]))  # GA: best of the last generation
+    assert (report["updates"], report["dc_evaluations"], report["wall_time_s"]) == (3, 24, 60.0)
+    assert report["predict"]["update"] == 2  # the generation that found the weights it was solved at
+    md = (out / "report.md").read_text()
+    assert "interrupted" in md and "3 generations, 24 DC evaluations" in md and "Pillow is not installed" in md
+
+
+@pytest.mark.parametrize("missing", ["history", "predict"])
+def test_run_without_a_completed_update_is_refused(tmp_path, desc, missing):
+    run = make_run(tmp_path / "run", desc, finished=False, **{missing: False})
+    with pytest.raises(GaitiocError, match="no completed update to report") as err:
+        build_report(run)
+    assert str(err.value) == f"{run}: no completed update to report"
+    assert not (run / "report").exists()
+
+
+def test_folder_that_is_no_run_is_refused(tmp_path):
+    with pytest.raises(GaitiocError, match="run.json: not found"):
+        build_report(tmp_path)
+
+
+def test_trials_table():
+    trials = [
+        {"name": "A", "init": [2.0, 1.0], "recovered": [1.1, 0.55], "desired": [1.0, 0.5],
+         "max_abs_error": 0.1, "updates": 40, "dc_evaluations": 80, "wall_time_s": 3600.0},
+        {"init": {"torso": 0.5, "slide": 3.0}, "recovered": {"slide": 2.1, "torso": 0.9}, "desired": None,
+         "max_abs_error": None, "updates": 7, "dc_evaluations": 14, "wall_time_s": 42.0},
+    ]
+    text = trials_table(trials)
+    lines = text.splitlines()
+    assert lines[0].split()[:3] == ["Trial", "Initial", "weights"]
+    assert len({len(line) for line in lines[:4]}) == 1  # fixed width
+    assert "(2, 1)" in lines[2] and "(1.1, 0.55)" in lines[2] and "0.1" in lines[2] and "60.0 min" in lines[2]
+    assert lines[3].startswith("2 ") and "(0.9, 2.1)" in lines[3] and "42.0 s" in lines[3]  # init's order
+    assert lines[4] == "weights: (torso, slide)"
+    row = trial_from_report({"init": {"a": 1.0}, "weights": {"a": 2.0}, "desired": {"a": 2.0},
+                             "max_abs_error": 0.0, "updates": 1, "dc_evaluations": 2, "wall_time_s": 1.0})
+    assert row["recovered"] == {"a": 2.0} and "(2)" in trials_table([row])
