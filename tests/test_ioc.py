@@ -223,3 +223,20 @@ def test_cli_ioc_bad_input_is_one_line_exit_2(case, message, synthetic, referenc
              "--init", init, "--out", tmp_path / "o")
     lines = r.stderr.strip().splitlines()
     assert r.returncode == 2 and len(lines) == 1 and message in lines[0], r.stderr
+
+
+def test_cli_ioc_runs_resumes_and_reports(reference_files, tmp_path):
+    out = tmp_path / "run"
+    common = ["--reference", reference_files / "states.sto", "--reference", reference_files / "grf.sto",
+              "--speed", 1.2, "--stride-time", 1.0, "--init", "0.6,0.6,0.6,0.6", "--out", out]
+    r = _cli("ioc", *common, "--max-updates", 2, "--no-report")
+    assert r.returncode == 0, r.stderr
+    assert "update   2" in r.stdout and "J_outer=" in r.stdout
+    r = _cli("ioc", "--resume", "--out", out, "--max-updates", 3)
+    assert r.returncode == 0, r.stderr
+    hist = json.loads((out / "history.json").read_text())
+    assert [h["update"] for h in hist] == [1, 2, 3] and all(h["ok"] for h in hist)
+    report = json.loads((out / "report" / "report.json").read_text())
+    assert report["updates"] == 3 and report["metrics"]["rmse"]["knee"] < 0.1
+    r = _cli("report", tmp_path / "nowhere")
+    assert r.returncode == 2 and "not found" in r.stderr

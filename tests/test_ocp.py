@@ -244,7 +244,7 @@ def test_metabolic_cost_as_the_alternative_to_effort(model, solution):
 
 
 @pytest.mark.slow
-def test_open_loop_resimulation_of_a_fine_mesh_stays_on_the_trajectory(model):
+def test_open_loop_resimulation_of_a_fine_mesh_stays_on_the_trajectory(model, solution):
     """The issue's re-simulation check, on a mesh fine enough for it: Hermite–Simpson, 50 intervals.
 
     The optimised excitations (interpolated) drive our explicit dynamics (SciPy Radau) from the
@@ -254,7 +254,7 @@ def test_open_loop_resimulation_of_a_fine_mesh_stays_on_the_trajectory(model):
     (About 4–5 minutes on two cores.)
     """
     task = GaitTask(speed=1.2, stride_time=1.0, nodes=50, scheme="hermite-simpson")
-    s = predict(model, task, WEIGHTS)
+    s = predict(model, task, WEIGHTS, guess=solution)  # warm start: the 15-interval optimum
     assert s.success, s.message
     f = model.explicit
     jac = f.factory("explicit_jacobian", ["x", "u"], ["jac:xdot:x"])

@@ -185,16 +185,52 @@ def _floats(text: str, what: str) -> list[float]:
     return values
 
 
+def _describe(record: dict) -> str:
+    w = " ".join(f"{k}={v:.3f}" for k, v in (record.get("next_weights") or record["weights"] or {}).items())
+    j, fit = record.get("j_outer"), record.get("fitness")
+    score = f"J_outer={j:+.3e}" if j is not None else f"fitness={fit:.4f}" if fit is not None else "failed"
+    return f"update {record['update']:>3}  {score}  {w}  [{record['dc_evaluations']} DC, {record['wall_time_s']:.0f} s]"
+
+
 def _progress_printer(label: str = ""):
-    """A callback printing one line per IOC update: update, J_outer and the weights."""
+    """A callback printing one line per IOC update: update, J_outer (or GA fitness) and ω."""
     def show(record: dict) -> None:
-        w = " ".join(f"{k}={v:.3f}" for k, v in (record.get("next_weights") or record["weights"]).items())
-        j = record.get("j_outer")
-        fit = record.get("fitness")
-        score = (f"J_outer={j:+.3e}" if j is not None else f"fitness={fit:.4f}" if fit is not None else "failed")
-        typer.echo(f"{label}update {record['update']:>3}  {score}  {w}  "
-                   f"[{record['dc_evaluations']} DC, {record['wall_time_s']:.0f} s]")
+        typer.echo(label + _describe(record))
     return show
+
+
+class _ProgressBar:
+    """A rich progress bar over the updates (on a terminal); plain lines otherwise."""
+
+    def __init__(self, total: int, done: int = 0):
+        self.total, self.done = total, done
+        self._bar = None
+
+    def __enter__(self):
+        if sys.stdout.isatty():
+            from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+            self._bar = Progress(TextColumn("IOC"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(),
+                                 TextColumn("{task.description}"))
+            self._bar.start()
+            self._task = self._bar.add_task("", total=self.total, completed=self.done)
+        return self
+
+    def __call__(self, record: dict) -> None:
+        if self._bar is None:
+            typer.echo(_describe(record))
+        else:
+            self._bar.update(self._task, completed=record["update"], description=_describe(record))
+
+    def __exit__(self, *exc) -> None:
+        if self._bar is not None:
+            self._bar.stop()
+
+
+def _updates_done(out: Path) -> int:
+    from gaitioc.ioc import checkpoint as ck
+
+    return len(ck.load_state(out)["history"])
 
 
 @app.command("ioc")
@@ -271,7 +307,8 @@ def ioc_cmd(out: Path = OutOpt,
                 config = replace(config, learning_rate=learning_rate)
             if momentum is not None:
                 config = replace(config, momentum=momentum)
-            result = run_arioc(setup, omega0, out, config, resume=resume, progress=_progress_printer())
+            with _ProgressBar(config.max_updates, _updates_done(out) if resume else 0) as bar:
+                result = run_arioc(setup, omega0, out, config, resume=resume, progress=bar)
         else:
             from gaitioc.ioc.ga import GAConfig, run_ga
 
@@ -279,7 +316,8 @@ def ioc_cmd(out: Path = OutOpt,
             if resume:
                 config = GAConfig(**{**ck.read_json(out / ck.RUN_FILE)["config"], "generations": max_updates,
                                      "workers": workers})
-            result = run_ga(setup, out, config, resume=resume, progress=_progress_printer())
+            with _ProgressBar(config.generations, _updates_done(out) if resume else 0) as bar:
+                result = run_ga(setup, out, config, resume=resume, progress=bar)
     except KeyboardInterrupt:
         typer.echo(f"interrupted; the last finished update is checkpointed: gaitioc ioc --resume --out {out}", err=True)
         raise typer.Exit(130)

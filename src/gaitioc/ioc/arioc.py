@@ -1,6 +1,8 @@
 """AR-IOC (Alg. 2, Ch. 4.2.2): tune the weights of J_inner so predicted gait matches the reference.
 
-Every update solves, in parallel processes and warm-started from the previous update,
+Every update solves, in parallel processes, both warm-started from the previous update's adaptive
+reference (the prediction starts there too, so it settles in the local optimum nearest the
+reference gait instead of drifting, update by update, into a distant configuration),
 
 - the tracking problem Ĵ_t(ω) = J_inner(ω) + tracking (eq. 4.9–4.10) → adaptive reference ŷ_ref,
   cost vector Ĉ_ref;
@@ -15,10 +17,14 @@ The predictive solution must be the minimiser of J_inner: when the adaptive refe
 than it (J_outer < 0, a worse local optimum), the prediction is re-solved from the adaptive
 reference and the better of the two kept.
 
-Convergence: every tunable weight moved less than ``tol`` over the last ``window`` updates; at most
-``max_updates`` updates. A failed inner solve (after its retry from the reference) never feeds a
-gradient: the update is logged as failed, momentum is dropped and ω moves halfway back to the last
-weights whose solves converged.
+Result: the mean of ω over the last ``window`` successful updates (Polyak–Ruppert averaging). Near
+the true weights the prediction now and then switches to a second gait configuration and the
+iterate dips for a few updates before it returns (see docs/ioc.md); the mean is the steadier
+estimate, and the last iterate is kept as ``final_weights``. Convergence: that mean moved less than
+``tol`` over the last ``window`` updates; at most ``max_updates`` updates.
+
+A failed inner solve (after its retries) never feeds a gradient: the update is logged as failed,
+momentum is dropped and ω moves halfway back to the last weights whose solves converged.
 """
 from __future__ import annotations
 
@@ -43,11 +49,11 @@ class ARIOCConfig:
 
     learning_rate: float = 20.0  # η
     momentum: float = 0.5  # β
-    clip: float = 0.3  # largest step ‖η ∇J_outer‖ of one update (gradient clipping)
+    clip: float = 0.1  # largest step ‖η ∇J_outer‖ of one update (gradient clipping)
     lower_bound_fraction: float = 0.1
     bound_patience: int = 5
     max_updates: int = 100
-    tol: float = 0.01
+    tol: float = 0.02
     window: int = 10
     workers: int = 2
 
@@ -70,6 +76,7 @@ class IOCResult:
     dc_evaluations: int
     wall_time_s: float
     message: str
+    final_weights: Optional[dict[str, float]] = None  # AR-IOC: the last iterate (``weights`` is the mean)
     predict: Optional[Solution] = None
     track: Optional[Solution] = None
 
@@ -143,7 +150,7 @@ def run_arioc(setup: InnerSetup, init: Sequence[float], out_dir: Path | str,
             t0 = time.perf_counter()
             omega = state["omega"]
             (trk, n_t), (pred, n_p) = pool.solve([("track", omega, state["warm_track"]),
-                                                  ("predict", omega, state["warm_predict"])])
+                                                  ("predict", omega, state["warm_track"])])
             record = {"update": len(state["history"]) + 1, "weights": dict(zip(names, omega.tolist())),
                       "track_status": trk.status, "predict_status": pred.status,
                       "track_time_s": trk.solve_time_s, "predict_time_s": pred.solve_time_s,
@@ -239,21 +246,34 @@ def _failed_step(state, record, out_dir) -> None:
     record["next_weights"] = dict(zip(record["weights"], state["omega"].tolist()))
 
 
+def averaged_weights(history: list[dict], window: int, skip: int = 0) -> Optional[np.ndarray]:
+    """Mean of the weights after the last ``window`` successful updates (leaving out the last ``skip``)."""
+    ok = [h for h in history if h.get("ok")]
+    ok = ok[:len(ok) - skip] if skip else ok
+    if not ok:
+        return None
+    return np.mean([list(h["next_weights"].values()) for h in ok[-window:]], axis=0)
+
+
 def _converged(history: list[dict], config: ARIOCConfig) -> bool:
-    ok = [h for h in history[-config.window:] if h.get("ok")]
-    if len(history) < config.window or len(ok) < config.window:
+    """The running mean over ``window`` updates moved less than ``tol`` in the last ``window`` updates."""
+    if sum(1 for h in history if h.get("ok")) < 2 * config.window or not history[-1].get("ok"):
         return False
-    w = np.array([list(h["next_weights"].values()) for h in ok])
-    return bool(np.all(w.max(axis=0) - w.min(axis=0) < config.tol))
+    now, before = averaged_weights(history, config.window), averaged_weights(history, config.window, config.window)
+    return bool(np.max(np.abs(now - before)) < config.tol)
 
 
 def _finish(out_dir: Path, state: dict, names, config) -> IOCResult:
     n = len(state["history"])
     converged = state["converged"]
-    message = (f"converged after {n} updates (every weight moved < {config.tol} over the last {config.window})"
-               if converged else f"stopped at the update limit ({n} updates) without meeting the convergence criterion")
-    result = IOCResult("arioc", dict(zip(names, state["omega"].tolist())), converged, n,
+    message = (f"converged after {n} updates (the {config.window}-update mean of every weight moved < {config.tol} "
+               f"over the last {config.window})" if converged
+               else f"stopped at the update limit ({n} updates) without meeting the convergence criterion")
+    mean = averaged_weights(state["history"], config.window)
+    recovered = mean if mean is not None else state["omega"]
+    result = IOCResult("arioc", dict(zip(names, recovered.tolist())), converged, n,
                        state["dc_evaluations"], state["wall_time_s"], message,
+                       final_weights=dict(zip(names, state["omega"].tolist())),
                        predict=state["warm_predict"], track=state["warm_track"])
     ck.write_json(out_dir / ck.RESULT_FILE, result.to_dict())
     return result
