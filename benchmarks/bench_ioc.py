@@ -7,7 +7,8 @@ The synthetic problem of Ch. 4.3.1 (gait11dof18musc scaled to 64.9 kg / 1.71 m /
 samples its population in [0, 4] (Ch. 4.3.3). Both use the same inner solver and worker count. For
 each: DC evaluations, wall time, final max weight error and gait RMSEs / Pearson r of the final
 prediction against the reference. Thesis: AR-IOC needed ~12 % of the GA's DC evaluations and ~14 %
-of its time.
+of its time. With ``--out DIR`` the runs are kept, and a second call continues them (e.g. with
+more ``--generations``).
 """
 from __future__ import annotations
 
@@ -41,9 +42,9 @@ def main(updates: int, generations: int, population: int, workers: int, out: Pat
     setup, _ = experiment.setup()
     desired = np.asarray(experiment.desired)
     ar = run_arioc(setup, THESIS_INITS[0], out / "arioc", ARIOCConfig(max_updates=updates, workers=workers),
-                   desired=desired)
+                   desired=desired, resume=(out / "arioc" / "state.pkl").exists())
     ga = run_ga(setup, out / "ga", GAConfig(population=population, generations=generations, workers=workers),
-                desired=desired)
+                desired=desired, resume=(out / "ga" / "state.pkl").exists())
     a, g = _row(ar, setup, desired), _row(ga, setup, desired)
     return {"problem": "synthetic, Ch. 4.3.1", "workers": workers, "arioc": a, "ga": g,
             "dc_evaluation_ratio": a["dc_evaluations"] / g["dc_evaluations"],
