@@ -78,32 +78,33 @@ def jsonable(value: Any) -> Any:
     return value
 
 
+def _dump(path: Path, obj: Any) -> None:
+    atomic_write_bytes(path, pickle.dumps(obj, protocol=pickle.HIGHEST_PROTOCOL))
+
+
+def _read(path: Path, missing: str) -> Any:
+    try:
+        return pickle.loads(path.read_bytes())
+    except FileNotFoundError:
+        raise IOCError(missing) from None
+    except (pickle.UnpicklingError, EOFError, AttributeError) as exc:
+        raise IOCError(f"{path}: unreadable ({exc})") from None
+
+
 def save_state(out_dir: Path, state: dict) -> None:
-    atomic_write_bytes(Path(out_dir) / STATE_FILE, pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL))
+    _dump(Path(out_dir) / STATE_FILE, state)
 
 
 def load_state(out_dir: Path) -> dict:
-    path = Path(out_dir) / STATE_FILE
-    try:
-        return pickle.loads(path.read_bytes())
-    except FileNotFoundError:
-        raise IOCError(f"{out_dir}: no checkpoint ({STATE_FILE}) to resume from") from None
-    except (pickle.UnpicklingError, EOFError, AttributeError) as exc:
-        raise IOCError(f"{path}: unreadable checkpoint ({exc})") from None
+    return _read(Path(out_dir) / STATE_FILE, f"{out_dir}: no checkpoint ({STATE_FILE}) to resume from")
 
 
 def save_setup(out_dir: Path, setup) -> None:
-    atomic_write_bytes(Path(out_dir) / SETUP_FILE, pickle.dumps(setup, protocol=pickle.HIGHEST_PROTOCOL))
+    _dump(Path(out_dir) / SETUP_FILE, setup)
 
 
 def load_setup(out_dir: Path):
-    path = Path(out_dir) / SETUP_FILE
-    try:
-        return pickle.loads(path.read_bytes())
-    except FileNotFoundError:
-        raise IOCError(f"{out_dir}: not an IOC run folder (no {SETUP_FILE})") from None
-    except (pickle.UnpicklingError, EOFError, AttributeError) as exc:
-        raise IOCError(f"{path}: unreadable ({exc})") from None
+    return _read(Path(out_dir) / SETUP_FILE, f"{out_dir}: not an IOC run folder (no {SETUP_FILE})")
 
 
 def save_solution(directory: Path, sol) -> None:
