@@ -88,10 +88,7 @@ class IOCResult:
 
 def _fingerprint(setup: InnerSetup, init: np.ndarray, config: ARIOCConfig) -> str:
     cfg = {k: v for k, v in asdict(config).items() if k not in ("max_updates", "workers")}
-    ref = setup.reference
-    return ck.fingerprint(setup.model.to_dict(), setup.task.to_dict(), setup.tunable, setup.fixed,
-                          setup.tracking_weights, setup.ipopt, ref.time, ref.q, ref.grf["r"], ref.grf["l"],
-                          init, cfg)
+    return ck.fingerprint(*setup.identity(), init, cfg)
 
 
 def start_run(out_dir: Path, method: str, setup: InnerSetup, init: Sequence[float], config: dict,

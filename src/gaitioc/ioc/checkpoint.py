@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from gaitioc.data.storage import atomic_write_text
+from gaitioc.data.storage import atomic_write_text, plain_values
 from gaitioc.errors import GaitiocError
 
 STATE_FILE = "state.pkl"
@@ -54,7 +54,7 @@ def atomic_write_bytes(path: Path, data: bytes) -> None:
 
 
 def write_json(path: Path, obj: Any) -> None:
-    atomic_write_text(Path(path), json.dumps(jsonable(obj), indent=1, allow_nan=True) + "\n")
+    atomic_write_text(Path(path), json.dumps(plain_values(obj), indent=1, allow_nan=True) + "\n")
 
 
 def read_json(path: Path) -> Any:
@@ -64,18 +64,6 @@ def read_json(path: Path) -> Any:
         raise IOCError(f"{path}: not found (is this an IOC run folder?)") from None
     except json.JSONDecodeError as exc:
         raise IOCError(f"{path}: not valid JSON ({exc.msg}, line {exc.lineno})") from None
-
-
-def jsonable(value: Any) -> Any:
-    if isinstance(value, dict):
-        return {str(k): jsonable(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [jsonable(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return jsonable(value.tolist())
-    if isinstance(value, (np.floating, np.integer, np.bool_)):
-        return value.item()
-    return value
 
 
 def _dump(path: Path, obj: Any) -> None:

@@ -138,9 +138,7 @@ def init_weights(setup: InnerSetup, config: GAConfig) -> np.ndarray:
 
 def _fingerprint(setup: InnerSetup, config: GAConfig) -> str:
     cfg = {k: v for k, v in asdict(config).items() if k not in ("generations", "workers")}
-    ref = setup.reference
-    return ck.fingerprint("ga", setup.model.to_dict(), setup.task.to_dict(), setup.tunable, setup.fixed,
-                          setup.tracking_weights, setup.ipopt, ref.time, ref.q, ref.grf["r"], ref.grf["l"], cfg)
+    return ck.fingerprint("ga", *setup.identity(), cfg)
 
 
 def run_ga(setup: InnerSetup, out_dir: Path | str, config: Optional[GAConfig] = None, resume: bool = False,

@@ -57,6 +57,12 @@ class InnerSetup:
         """The full weight mapping of J_inner for tunable weights ``omega`` (in ``tunable`` order)."""
         return dict(self.fixed) | {n: float(w) for n, w in zip(self.tunable, omega)}
 
+    def identity(self) -> tuple:
+        """What a resumed run must share with the original (for :func:`checkpoint.fingerprint`)."""
+        ref = self.reference
+        return (self.model.to_dict(), self.task.to_dict(), self.tunable, self.fixed, self.tracking_weights,
+                self.ipopt, ref.time, ref.q, ref.grf["r"], ref.grf["l"])
+
     @property
     def body_mass(self) -> float:
         return float(self.model.total_mass)

@@ -32,7 +32,7 @@ from typing import Any, Optional, Union
 
 import numpy as np
 
-from gaitioc.data.storage import atomic_write_text, read_table, write_table
+from gaitioc.data.storage import atomic_write_text, plain_values, read_table, write_table
 from gaitioc.errors import DataError
 from gaitioc.model.mirror import mirror_permutation
 
@@ -130,7 +130,7 @@ class Solution:
         self.iterations = int(self.iterations)
         self.solve_time_s = float(self.solve_time_s)
         self.max_constraint_violation = float(self.max_constraint_violation)
-        self.task = _plain(dict(self.task))  # tuples -> lists, numpy -> Python: as JSON gives back
+        self.task = plain_values(dict(self.task))  # tuples -> lists, numpy -> Python: as JSON gives back
 
     # -- queries -------------------------------------------------------------------------------
     @property
@@ -436,23 +436,6 @@ def _dec(v: Any) -> float:
         if v.lower() not in ("nan", "inf", "-inf"):
             raise ValueError(f"expected a number, got {v!r}")
     return float(v)
-
-
-def _plain(value: Any) -> Any:
-    """Containers and numbers as JSON reads them back (tuples -> lists, numpy -> Python)."""
-    if isinstance(value, dict):
-        return {str(k): _plain(v) for k, v in value.items()}
-    if isinstance(value, (list, tuple)):
-        return [_plain(v) for v in value]
-    if isinstance(value, np.ndarray):
-        return _plain(value.tolist())
-    if isinstance(value, (bool, np.bool_)):
-        return bool(value)
-    if isinstance(value, (int, np.integer)):
-        return int(value)
-    if isinstance(value, (float, np.floating)):
-        return float(value)
-    return value
 
 
 def _jsonable(value: Any) -> Any:
