@@ -176,3 +176,169 @@ def test_trials_table():
     row = trial_from_report({"init": {"a": 1.0}, "weights": {"a": 2.0}, "desired": {"a": 2.0},
                              "max_abs_error": 0.0, "updates": 1, "dc_evaluations": 2, "wall_time_s": 1.0})
     assert row["recovered"] == {"a": 2.0} and "(2)" in trials_table([row])
+
+
+# -- against a measured gait (measured/ of a run on real data) --------------------------------------
+STRIDE_TIME = 1.1
+FIRST_HIP_OFFSET, FIRST_GRF_Y_OFFSET = 0.2, -50.0  # the gait at the initial weights ("before")
+COORD_SD_DEG, GRF_SD_N, EMG_SD = 2.0, 20.0, 0.05
+EMG_FACTOR = 0.5  # the EMG envelope is this × the activation of tib_ant_r
+
+
+def on_cycle(sol, points=101):
+    """(time from 0, values by attribute) of ``sol``'s full cycle at ``points`` equal steps, by hand."""
+    full = sol.full_cycle()
+    grid = np.linspace(full.time[0], full.time[-1], points)
+
+    def at(values):
+        return np.column_stack([np.interp(grid, full.time, values[:, j]) for j in range(values.shape[1])])
+
+    return grid - grid[0], {"q": at(full.q), "activation": at(full.activation), "r": at(full.grf["r"]),
+                            "l": at(full.grf["l"])}
+
+
+def write_measured(run, desc, emg=True):
+    """``run/measured`` as ``gaitioc prepare`` writes it, from the reference's full cycle (a known gait)."""
+    from gaitioc.data.storage import is_rotational, write_table
+
+    folder = run / "measured"
+    t, v = on_cycle(half_cycle(desc))
+    names = desc.coordinate_names
+    rot = np.array([is_rotational(n) for n in names])
+    write_table(folder / "coordinates.sto", t, names, np.where(rot, np.degrees(v["q"]), v["q"]), in_degrees=True)
+    write_table(folder / "coordinates_sd.sto", t, names, np.where(rot, COORD_SD_DEG, 0.01) * np.ones_like(v["q"]),
+                in_degrees=True)
+    zero = np.zeros_like(t)
+    grf = [np.column_stack([v[s][:, 0], v[s][:, 1], zero, v[s][:, 2], zero, zero]) for s in "rl"]
+    write_table(folder / "grf.sto", t, [f"ground_force_{s}_{p}{a}" for s in "rl" for p in "vp" for a in "xyz"],
+                np.hstack(grf))
+    write_table(folder / "grf_sd.sto", t, [f"ground_force_{s}_v{a}" for s in "rl" for a in "xyz"],
+                np.full((t.size, 6), GRF_SD_N))
+    (folder / "task.json").write_text(json.dumps({"speed": 1.3, "stride_time": STRIDE_TIME, "stride_time_sd": 0.02,
+                                                  "n_cycles": 7, "mass": desc.total_mass}))
+    if emg:
+        ta = EMG_FACTOR * v["activation"][:, desc.muscle_names.index("tib_ant_r")]
+        channels = {"TA": ta, "SOL": 0.2 + 0.1 * np.sin(2 * np.pi * t / STRIDE_TIME), "BAD": ta}
+        write_table(folder / "emg.sto", t, list(channels), np.column_stack(list(channels.values())))
+        write_table(folder / "emg_sd.sto", t, list(channels), np.full((t.size, 3), EMG_SD))
+        (folder / "emg.json").write_text(json.dumps({"channels": list(channels),
+                                                     "muscles": {"TA": "tib_ant_r", "BAD": "no_such_muscle_r"}}))
+    return folder
+
+
+def save_first(run, desc):
+    first = offset(half_cycle(desc), FIRST_HIP_OFFSET, FIRST_GRF_Y_OFFSET)
+    ck.save_solution(run / "first" / "predict", first)
+
+
+def hand_rmse(sol, folder, key, body_weight):
+    """RMSE of ``sol`` against the measured files, computed here with numpy alone (rad, BW)."""
+    from gaitioc.data.storage import read_table
+
+    _, v = on_cycle(sol)
+    if key == "hip":
+        sim = v["q"][:, sol.coordinate_names.index("hip_flexion_r")]
+        meas = np.radians(read_table(folder / "coordinates.sto").column("hip_flexion_r"))
+    else:
+        sim = v["r"][:, 1] / body_weight
+        meas = read_table(folder / "grf.sto").column("ground_force_r_vy") / body_weight
+    return float(np.sqrt(np.mean((sim - meas) ** 2)))
+
+
+def test_measured_curves_and_compare_curves(tmp_path, desc):
+    from gaitioc.analysis.metrics import QUANTITIES, compare_curves, cycle_curves, measured_curves
+
+    folder = write_measured(tmp_path, desc, emg=False)
+    bw = desc.total_mass * G
+    mean, sd = measured_curves(folder, bw)
+    ref = cycle_curves(half_cycle(desc), bw)
+    assert list(mean) == list(sd) == list(QUANTITIES)
+    for key in QUANTITIES:
+        assert mean[key].shape == (101,) and mean[key] == pytest.approx(ref[key], abs=1e-9), key
+    for key in ("hip", "knee", "ankle"):
+        assert sd[key] == pytest.approx(np.full(101, np.radians(COORD_SD_DEG)))
+    assert sd["grf_y"] == pytest.approx(np.full(101, GRF_SD_N / bw))
+    same = compare_curves(mean, mean)
+    assert all(v == 0.0 for v in same.rmse.values()) and all(v == pytest.approx(1.0) for v in same.pearson_r.values())
+    (folder / "grf_sd.sto").unlink()
+    assert list(measured_curves(folder, bw)[1]) == ["hip", "knee", "ankle"]
+    (folder / "grf.sto").write_text((folder / "grf.sto").read_text().replace("ground_force_r_vy", "ground_force_r_fy"))
+    with pytest.raises(GaitiocError, match="lacks ground_force_r_vy"):
+        measured_curves(folder, bw)
+
+
+def test_report_against_a_measured_gait(tmp_path, desc, monkeypatch):
+    monkeypatch.setattr(report_module, "_pillow_available", lambda: False)
+    run = make_run(tmp_path / "run", desc)
+    folder = write_measured(run, desc)
+    save_first(run, desc)
+    out = build_report(run)
+    report = json.loads((out / "report.json").read_text())
+    expected_files = ["weights.png", "weight_error.png", "gait.png", "activations.png", "gait_measured.png",
+                      "rmse_before_after.png", "emg.png", "report.json", "report.md"]
+    assert report["files"] == expected_files
+    for name in expected_files:
+        assert (out / name).stat().st_size > 0, name
+
+    bw = desc.total_mass * G
+    before, after = report["measured_metrics"]["before"], report["measured_metrics"]["after"]
+    assert after["rmse"] == pytest.approx(report["metrics"]["rmse"], abs=1e-9)  # measured = the reference gait
+    assert after["pearson_r"] == pytest.approx(report["metrics"]["pearson_r"], abs=1e-9)
+    pred = offset(half_cycle(desc), HIP_OFFSET, GRF_Y_OFFSET)
+    first = offset(half_cycle(desc), FIRST_HIP_OFFSET, FIRST_GRF_Y_OFFSET)
+    for key in ("hip", "grf_y"):
+        assert after["rmse"][key] == pytest.approx(hand_rmse(pred, folder, key, bw), rel=1e-9), key
+        assert before["rmse"][key] == pytest.approx(hand_rmse(first, folder, key, bw), rel=1e-9), key
+    assert before["rmse"]["hip"] == pytest.approx(FIRST_HIP_OFFSET, rel=1e-9)
+    assert before["rmse"]["grf_y"] == pytest.approx(-FIRST_GRF_Y_OFFSET / bw, rel=1e-9)
+    for key in ("knee", "ankle", "grf_x"):
+        assert before["rmse"][key] == pytest.approx(0.0, abs=1e-9), key
+    assert all(v == pytest.approx(1.0, abs=1e-9) for v in before["pearson_r"].values())
+
+    assert report["emg"] == {"TA": {"muscle": "tib_ant_r", "scale": pytest.approx(1 / EMG_FACTOR, rel=1e-9),
+                                    "pearson_r": pytest.approx(1.0, abs=1e-12)}}
+    assert report["notes"] == ["EMG channel BAD: muscle no_such_muscle_r is not in the model",
+                               "gait.gif not written: Pillow is not installed"]
+    assert report["measured_task"]["n_cycles"] == 7 and report["measured_task"]["speed"] == 1.3
+
+    md = (out / "report.md").read_text()
+    assert "## Against the measured gait" in md
+    assert "speed 1.3 m/s, stride time 1.1 ± 0.02 s, 7 cycles" in md
+    assert "| quantity | RMSE before | RMSE after | r before | r after |" in md
+    assert "| Hip flexion (rad) | 0.2 | 0.1 | 1 | 1 |" in md
+    assert "| TA | tib_ant_r | 2 | 1 |" in md
+    assert "![emg.png](emg.png)" in md and "![rmse_before_after.png](rmse_before_after.png)" in md
+
+
+def test_measured_gait_without_first_prediction_or_emg(tmp_path, desc, monkeypatch):
+    monkeypatch.setattr(report_module, "_pillow_available", lambda: False)
+    run = make_run(tmp_path / "run", desc)
+    write_measured(run, desc, emg=False)
+    report = json.loads((build_report(run) / "report.json").read_text())
+    assert report["measured_metrics"]["before"] is None
+    assert report["measured_metrics"]["after"]["rmse"]["hip"] == pytest.approx(HIP_OFFSET, rel=1e-9)
+    assert "emg" not in report and "emg.png" not in report["files"]
+    assert {"gait_measured.png", "rmse_before_after.png"} <= set(report["files"])
+    md = (run / "report" / "report.md").read_text()
+    assert "| Hip flexion (rad) | – | 0.1 | – | 1 |" in md and "no prediction at the initial weights" in md
+
+
+def test_report_without_measured_is_unchanged(tmp_path, desc, monkeypatch):
+    monkeypatch.setattr(report_module, "_pillow_available", lambda: False)
+    run = make_run(tmp_path / "run", desc)
+    out = build_report(run)
+    old_json, old_md = (out / "report.json").read_text(), (out / "report.md").read_text()
+    save_first(run, desc)  # a prediction at the initial weights alone changes nothing
+    build_report(run)
+    assert (out / "report.json").read_text() == old_json and (out / "report.md").read_text() == old_md
+    assert not {"measured_metrics", "measured_task", "emg"} & set(json.loads(old_json))
+    assert sorted(p.name for p in out.iterdir()) == sorted(json.loads(old_json)["files"])
+
+
+def test_unreadable_measured_folder_is_skipped_with_a_note(tmp_path, desc, monkeypatch):
+    monkeypatch.setattr(report_module, "_pillow_available", lambda: False)
+    run = make_run(tmp_path / "run", desc)
+    (write_measured(run, desc, emg=False) / "grf.sto").unlink()
+    report = json.loads((build_report(run) / "report.json").read_text())
+    assert "measured_metrics" not in report and "gait_measured.png" not in report["files"]
+    assert report["notes"][0].startswith("measured/ not compared:") and "grf.sto is missing" in report["notes"][0]

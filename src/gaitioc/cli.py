@@ -163,18 +163,6 @@ def track_cmd(reference: list[Path] = typer.Option(..., "--reference",
     _write_solution(track(model, task, w, ref), model, out, full_cycle)
 
 
-def _load_ioc_reference(reference: list[Path], stride_time: float):
-    from gaitioc.ioc.reference import fold_half_cycle
-    from gaitioc.ocp.reference import Reference
-
-    if len(reference) != 2:
-        raise GaitiocError("--reference takes a coordinates .sto/.mot and a GRF .sto/.mot (repeat the option)")
-    for f in reference:
-        if not f.is_file():
-            raise GaitiocError(f"reference file not found: {f}")
-    return fold_half_cycle(Reference.from_files(reference[0], reference[1]), stride_time)
-
-
 def _floats(text: str, what: str) -> list[float]:
     try:
         values = [float(v) for v in text.split(",") if v.strip()]
@@ -236,9 +224,12 @@ def _updates_done(out: Path) -> int:
 @app.command("ioc")
 def ioc_cmd(out: Path = OutOpt,
             reference: list[Path] = typer.Option(None, "--reference",
-                                                 help="Full-cycle coordinates .sto/.mot, then GRF .sto/.mot (repeat)."),
-            speed: Optional[float] = typer.Option(None, "--speed", help="Average walking speed (m/s)."),
-            stride_time: Optional[float] = typer.Option(None, "--stride-time", help="Stride time (s)."),
+                                                 help="A reference folder (gaitioc prepare), or full-cycle coordinates "
+                                                      ".sto/.mot then GRF .sto/.mot (repeat)."),
+            speed: Optional[float] = typer.Option(None, "--speed", help="Average walking speed (m/s); "
+                                                  "default from a reference folder's task.json."),
+            stride_time: Optional[float] = typer.Option(None, "--stride-time", help="Stride time (s); "
+                                                        "default from a reference folder's task.json."),
             nodes: int = NodesOpt, preset: str = PresetOpt, description: Optional[Path] = DescOpt,
             mass: Optional[float] = MassOpt, height: Optional[float] = HeightOpt,
             leg_length: Optional[float] = LegOpt,
@@ -258,7 +249,7 @@ def ioc_cmd(out: Path = OutOpt,
 
     from gaitioc.ioc import checkpoint as ck
     from gaitioc.ioc.arioc import ARIOCConfig, run_arioc
-    from gaitioc.ioc.inner import InnerSetup, make_consistent
+    from gaitioc.ioc.setup import reference_files, reference_model, setup_from_reference
 
     if method not in ("arioc", "ga"):
         raise GaitiocError(f"--method must be arioc or ga, got '{method}'")
@@ -269,34 +260,32 @@ def ioc_cmd(out: Path = OutOpt,
         method = run["method"]
     else:
         if not reference:
-            raise GaitiocError("--reference is required (a coordinates file and a GRF file) unless --resume")
+            raise GaitiocError("--reference is required (a reference folder, or a coordinates file and a GRF "
+                               "file) unless --resume")
+        folder = reference[0] if len(reference) == 1 and reference[0].is_dir() else None
+        if folder is not None:
+            from gaitioc.data.reference_folder import read_task
+
+            folder_task = read_task(folder)
+            speed = folder_task["speed"] if speed is None else speed
+            stride_time = folder_task["stride_time"] if stride_time is None else stride_time
+            if description is None and mass is None and height is None and leg_length is None:
+                description = reference_model(reference)
         if speed is None or stride_time is None:
             raise GaitiocError("--speed and --stride-time are required")
+        reference_files(reference)
+        desc = resolve_model(preset, description, mass, height, leg_length)
         names = tuple(n.strip() for n in tunable.split(",") if n.strip())
         omega0 = _floats(init, "--init")
         if len(omega0) != len(names):
             raise GaitiocError(f"--init has {len(omega0)} weights for {len(names)} tunable terms ({', '.join(names)})")
         if any(w < 0 for w in omega0):
             raise GaitiocError(f"initial weights must be non-negative, got {init}")
-        task = _task(speed, stride_time, nodes, "trapezoidal")
-        raw = _load_ioc_reference(reference, stride_time)
-        desc = resolve_model(preset, description, mass, height, leg_length)
-        from gaitioc.ocp.solve import gait_model
-        from gaitioc.ocp.terms import TERMS
+        setup = setup_from_reference(reference, desc, speed, stride_time, nodes, names, say=typer.echo)
+        if folder is not None:
+            from gaitioc.data.reference_folder import copy_measured
 
-        unknown = [n for n in names if n not in TERMS]
-        if unknown:
-            raise GaitiocError(f"unknown tunable term(s) {unknown} (known: {', '.join(TERMS)})")
-        model = gait_model(desc)
-        typer.echo("making the reference dynamically consistent (J_t, eq. 4.11) ...")
-        consistent = make_consistent(model, task, raw)
-        if not consistent.success:
-            raise GaitiocError(f"the reference tracking problem J_t failed ({consistent.status}); check the "
-                               "reference's speed, stride time and units")
-        fixed = {"effort": 1.0, "passive": 1.0}
-        if model.n_actuators and "torso_effort" not in names:
-            fixed["torso_effort"] = 1.0
-        setup = InnerSetup(desc, task, consistent, names, fixed)
+            copy_measured(folder, out)
     try:
         if method == "arioc":
             config = ARIOCConfig(max_updates=max_updates, workers=workers)
@@ -328,6 +317,52 @@ def ioc_cmd(out: Path = OutOpt,
         from gaitioc.analysis.report import build_report
 
         typer.echo(f"report: {build_report(out)}")
+
+
+@app.command("prepare")
+def prepare_cmd(out: Path = OutOpt,
+                markers: Path = typer.Option(..., "--trc", "--markers",
+                                             help="Walking trial markers: .trc, .c3d (with force platforms) or .csv."),
+                grf: Optional[Path] = typer.Option(None, "--grf", help="GRF .mot/.sto (an ExternalLoads .xml beside it "
+                                                   "is used), .c3d or .csv; default the marker file's platforms."),
+                mass: float = typer.Option(..., "--mass", help="Subject body mass (kg)."),
+                static: Optional[Path] = typer.Option(None, "--static", help="Static standing trial (.trc/.c3d/.csv): "
+                                                      "scales the model and places its markers."),
+                emg: Optional[Path] = typer.Option(None, "--emg", help="EMG (.sto/.mot/.csv/.c3d), same clock as the GRF."),
+                emg_map: str = typer.Option("", "--emg-map", help="EMG channel=model muscle,... (e.g. TA=tib_ant_r)."),
+                ik: Optional[Path] = typer.Option(None, "--ik", help="Use this OpenSim IK result instead of our IK."),
+                external_loads: Optional[Path] = typer.Option(None, "--external-loads",
+                                                              help="OpenSim ExternalLoads .xml naming the feet."),
+                height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt,
+                preset: str = typer.Option("gait12dof18musc", "--preset",
+                                           help="gait12dof18musc (lumbar joint: the trunk markers move the torso, "
+                                                "not the pelvis) | gait11dof18musc | gait9dof18musc"),
+                vertical: str = typer.Option("auto", "--vertical", help="Lab vertical axis: auto | x | y | z | -x ..."),
+                forward: str = typer.Option("auto", "--forward", help="Walking direction in the lab: auto | +x | -y ..."),
+                treadmill: Optional[bool] = typer.Option(None, "--treadmill/--overground",
+                                                         help="Default: detected from the pelvis progression."),
+                speed: Optional[float] = typer.Option(None, "--speed", help="Walking (belt) speed (m/s), if known."),
+                threshold: float = typer.Option(50.0, "--threshold", help="Heel-strike threshold on vertical GRF (N)."),
+                name: Optional[str] = typer.Option(None, "--name", help="Subject/trial name for task.json."),
+                overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output folder.")) -> None:
+    """Turn a lab recording into a reference folder for gaitioc track / ioc (thesis Fig. 4.9)."""
+    from gaitioc.data.prepare import PrepareOptions, prepare
+
+    mapping = {}
+    for item in (i.strip() for i in emg_map.split(",") if i.strip()):
+        if "=" not in item:
+            raise GaitiocError(f"--emg-map entries are channel=muscle, got '{item}'")
+        k, v = item.split("=", 1)
+        mapping[k.strip()] = v.strip()
+    options = PrepareOptions(mass=mass, height=height, leg_length=leg_length, preset=preset, vertical=vertical,
+                             forward=forward, treadmill=treadmill, speed=speed, threshold=threshold,
+                             emg_map=mapping, name=name)
+    task = prepare(out, markers, grf, options, static_file=static, emg_file=emg, ik_file=ik,
+                   external_loads=external_loads, overwrite=overwrite, progress=typer.echo)
+    typer.echo(f"{task['n_cycles']} cycle(s): stride time {task['stride_time']:.3f} ± {task['stride_time_sd']:.3f} s, "
+               f"speed {task['speed']:.3f} m/s ({'treadmill' if task['treadmill'] else 'overground'}), "
+               f"v̂ = {task['dimensionless_speed']:.3f}, IK RMS marker error {task['ik']['rms_error_m']['mean'] * 100:.1f} cm")
+    typer.echo(f"wrote {out} (next: gaitioc ioc --reference {out} --out RUN)")
 
 
 @app.command("report")

@@ -13,6 +13,23 @@ run) and writes, into ``<run>/report`` by default,
 - ``gait.gif``         — a stick-figure animation of the last prediction (needs Pillow);
 - ``report.json``, ``report.md`` — the numbers and a readable summary (Tables 4.2/4.4).
 
+When the run folder holds ``measured/`` (the mean cycle of a ``gaitioc prepare`` reference folder),
+the gait is also compared with the measurement itself: "before" is ``first/predict`` (the
+prediction at the initial weights, when saved), "after" is ``last/predict``; both against the
+measured mean cycle. The report then also has
+
+- ``gait_measured.png``     — Fig. 4.5: the five quantities, measured mean ± SD (grey band), after
+  and (dashed) before IOC, RMSE and r after IOC in the titles;
+- ``rmse_before_after.png`` — Fig. 4.7: RMSE before vs after IOC (angles in rad, GRF in BW);
+- ``emg.png``               — Fig. 4.6, with ``measured/emg.sto`` and a channel → muscle mapping
+  (``emg.json``): each mapped muscle's activation after IOC and its EMG envelope (± SD), scaled by
+  the least-squares factor of :func:`gaitioc.data.emg.scale_to` for display only (the envelopes
+  are peak-normalised, so only their shape compares with an activation);
+
+and ``report.json`` gains ``measured_task``, ``measured_metrics`` ({"before", "after"}: RMSE and r,
+"before" None without ``first/predict``) and ``emg`` (channel → muscle, scale, r), ``report.md`` a
+Table-4.2-style comparison. A ``measured/`` folder that cannot be read is skipped with a note.
+
 The gait shown is ``last/predict``: the prediction of the last update, solved at that update's
 weights (for AR-IOC one momentum step before the recovered weights). Metrics as in
 :mod:`gaitioc.analysis.metrics`: RMSE in rad for angles and in body weights for GRF.
@@ -34,8 +51,9 @@ from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
-from gaitioc.analysis.metrics import QUANTITIES, SAMPLES, cycle_curves, gait_metrics
-from gaitioc.errors import GaitiocError
+from gaitioc.analysis.metrics import (QUANTITIES, SAMPLES, compare_curves, cycle_curves, gait_metrics,
+                                     measured_curves, pearson_r)
+from gaitioc.errors import DataError, GaitiocError
 from gaitioc.ioc import checkpoint as ck
 from gaitioc.model.description import ModelDescription
 from gaitioc.ocp.solution import SUMMARY_FILE, Solution
@@ -49,6 +67,11 @@ METHOD_LABELS = {"arioc": "AR-IOC", "ga": "GA"}
 QUANTITY_LABELS = {"hip": ("Hip flexion", "deg", "rad"), "knee": ("Knee angle", "deg", "rad"),
                    "ankle": ("Ankle angle", "deg", "rad"), "grf_x": ("GRF x", "BW", "BW"),
                    "grf_y": ("GRF y", "BW", "BW")}
+MEASURED_DIR = "measured"
+FIRST_PREDICT = ("first", "predict")
+#: Keys of the measured task.json shown in report.json.
+MEASURED_TASK_KEYS = ("speed", "stride_time", "stride_time_sd", "n_cycles", "mass", "height", "leg_length",
+                      "subject")
 #: Frame rate of the animation (1/s); frames are resampled so the GIF plays in real time.
 GIF_FPS = 25
 #: Length (m) of a GRF arrow of one body weight in the animation.
@@ -116,6 +139,92 @@ def _load(run_dir: Path) -> _Run:
                 ModelDescription.load(run_dir / "model.json"), tunable)
 
 
+@dataclass
+class _EMGChannel:
+    """One EMG channel against the simulated activation of its muscle, on the EMG's cycle grid (%)."""
+
+    channel: str
+    muscle: str
+    percent: np.ndarray
+    envelope: np.ndarray
+    sd: Optional[np.ndarray]
+    activation: np.ndarray
+    scale: float
+    pearson_r: float
+
+
+@dataclass
+class _Measured:
+    """The measured mean cycle (curves as :func:`measured_curves`) and the gaits compared with it."""
+
+    task: dict
+    mean: dict[str, np.ndarray]
+    sd: dict[str, np.ndarray]
+    after: dict[str, np.ndarray]
+    before: Optional[dict[str, np.ndarray]]
+    emg: list[_EMGChannel]
+
+
+def _load_measured(r: _Run) -> tuple[Optional[_Measured], list[str]]:
+    """The run's ``measured/`` comparison (None without one) and notes on what was skipped."""
+    from gaitioc.data.reference_folder import read_task
+
+    folder = r.path / MEASURED_DIR
+    if not folder.is_dir():
+        return None, []
+    bw = r.body_mass * G
+    first_dir = r.path.joinpath(*FIRST_PREDICT)
+    try:
+        task = read_task(folder)
+        mean, sd = measured_curves(folder, bw)
+        emg, notes = _emg_channels(r, folder)
+    except DataError as exc:
+        return None, [f"{MEASURED_DIR}/ not compared: {exc}"]
+    before = cycle_curves(Solution.load(first_dir), bw) if (first_dir / SUMMARY_FILE).exists() else None
+    return _Measured(task, mean, sd, cycle_curves(r.predict, bw), before, emg), notes
+
+
+def _on_percent(table: Any, column: str, percent: np.ndarray) -> np.ndarray:
+    """A column of a cycle table (any time span) at ``percent`` of its cycle."""
+    t = table.time
+    return np.interp(percent, 100.0 * (t - t[0]) / (t[-1] - t[0]), table.column(column))
+
+
+def _emg_channels(r: _Run, folder: Path) -> tuple[list[_EMGChannel], list[str]]:
+    """The mapped EMG channels of ``folder`` against the last prediction, and notes on skipped ones."""
+    from gaitioc.data.emg import scale_to
+    from gaitioc.data.reference_folder import read_emg
+    from gaitioc.data.storage import read_table
+
+    emg = read_emg(folder)
+    if emg is None:
+        return [], []
+    percent, envelopes, mapping = emg
+    if not mapping:
+        return [], [f"emg.png not drawn: {MEASURED_DIR}/emg.json maps no EMG channel to a muscle"]
+    sd_path = folder / "emg_sd.sto"
+    sd_table = read_table(sd_path) if sd_path.is_file() else None
+    full = _full(r.predict)
+    phase = 100.0 * (full.time - full.time[0]) / full.duration
+    channels, notes = [], []
+    for ch, env in envelopes.items():
+        muscle = mapping.get(ch)
+        if muscle is None:
+            continue
+        if muscle not in full.muscle_names:
+            notes.append(f"EMG channel {ch}: muscle {muscle} is not in the model")
+            continue
+        act = np.interp(percent, phase, full.activation[:, full.muscle_names.index(muscle)])
+        try:
+            scale = scale_to(act, env)
+        except DataError as exc:
+            notes.append(f"EMG channel {ch}: {exc}")
+            continue
+        sd = _on_percent(sd_table, ch, percent) if sd_table is not None and ch in sd_table else None
+        channels.append(_EMGChannel(ch, muscle, percent, env, sd, act, scale, pearson_r(act, env)))
+    return channels, notes
+
+
 # -- numbers ----------------------------------------------------------------------------------------
 def _weight_series(r: _Run) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(update, cumulative DC evaluations, weights (K, n_tunable)) of ω after each update.
@@ -169,6 +278,22 @@ def _finite_or_none(x: Any) -> Any:
     return x
 
 
+def _metrics_dict(metrics) -> dict:
+    """The report.json form of a :class:`~gaitioc.analysis.metrics.GaitMetrics`."""
+    return {"rmse": metrics.rmse, "pearson_r": metrics.pearson_r}
+
+
+def _measured_summary(m: _Measured) -> dict:
+    """The report.json entries of a measured comparison."""
+    out = {"measured_task": {k: m.task.get(k) for k in MEASURED_TASK_KEYS},
+           "measured_metrics": {
+               "before": _metrics_dict(compare_curves(m.before, m.mean)) if m.before is not None else None,
+               "after": _metrics_dict(compare_curves(m.after, m.mean))}}
+    if m.emg:
+        out["emg"] = {c.channel: {"muscle": c.muscle, "scale": c.scale, "pearson_r": c.pearson_r} for c in m.emg}
+    return out
+
+
 def _summary(r: _Run) -> dict:
     series = _weight_series(r)[2]
     recovered = _recovered(r, series)
@@ -197,7 +322,7 @@ def _summary(r: _Run) -> dict:
         "message": result.get("message", "interrupted: no result.json (the run did not finish)"),
         "predict": {"update": _predict_update(r), "weights": r.predict.weights,
                     "status": r.predict.status, "success": r.predict.success},
-        "metrics": {"rmse": metrics.rmse, "pearson_r": metrics.pearson_r},
+        "metrics": _metrics_dict(metrics),
     }
 
 
@@ -260,28 +385,126 @@ def _plot_weight_error(r: _Run, path: Path, x_label: str) -> None:
     _save(fig, path)
 
 
+def _gait_axes(fig: Figure) -> np.ndarray:
+    """Five panels (2 × 3, the last hidden) for the quantities, in ``QUANTITIES`` order."""
+    axes = fig.subplots(2, 3).ravel()
+    axes[-1].set_visible(False)
+    return axes[:len(QUANTITIES)]
+
+
+def _corr(r: Any) -> str:
+    return f"{r:.3f}" if r is not None and math.isfinite(r) else "–"
+
+
+def _display_scale(key: str) -> float:
+    """Factor from SI (rad, BW) to the plotted unit (deg, BW)."""
+    return 180.0 / np.pi if QUANTITY_LABELS[key][1] == "deg" else 1.0
+
+
+def _gait_panel(ax, key: str, rmse: Any, r: Any, what: str = "") -> None:
+    """Title (with RMSE and r), labels and limits of one quantity's panel."""
+    title, unit, rmse_unit = QUANTITY_LABELS[key]
+    scale = _display_scale(key)
+    err = f"{_fmt(rmse, 3)} {rmse_unit}"
+    if unit == "deg" and rmse is not None and math.isfinite(rmse):
+        err += f" ({rmse * scale:.2g}°)"
+    ax.set_title(f"{title}\nRMSE{what} {err}, r = {_corr(r)}", fontsize="medium")
+    ax.set_xlabel("gait cycle (%)")
+    ax.set_ylabel(f"{title} ({unit})")
+    ax.set_xlim(0, 100)
+    ax.grid(alpha=0.3)
+
+
 def _plot_gait(r: _Run, summary: dict, path: Path) -> None:
     bw = r.body_mass * G
     pred, ref = cycle_curves(r.predict, bw), cycle_curves(r.reference, bw)
     pct = np.linspace(0.0, 100.0, SAMPLES)
     fig = _figure(13, 5.6)
-    axes = fig.subplots(2, 3).ravel()
+    axes = _gait_axes(fig)
     rmse, rr = summary["metrics"]["rmse"], summary["metrics"]["pearson_r"]
     for ax, key in zip(axes, QUANTITIES):
-        title, unit, rmse_unit = QUANTITY_LABELS[key]
-        scale = 180.0 / np.pi if unit == "deg" else 1.0
+        scale = _display_scale(key)
         ax.plot(pct, pred[key] * scale, "C3-", lw=1.5, label=METHOD_LABELS.get(r.method, r.method))
         ax.plot(pct, ref[key] * scale, "k--", lw=1.2, label="reference")
-        err = f"{rmse[key]:.3g} {rmse_unit}"
-        if unit == "deg" and rmse[key] is not None and math.isfinite(rmse[key]):
-            err += f" ({rmse[key] * scale:.2g}°)"
-        ax.set_title(f"{title}\nRMSE {err}, r = {rr[key]:.3f}", fontsize="medium")
-        ax.set_xlabel("gait cycle (%)")
-        ax.set_ylabel(f"{title} ({unit})")
-        ax.set_xlim(0, 100)
-        ax.grid(alpha=0.3)
+        _gait_panel(ax, key, rmse[key], rr[key])
     axes[0].legend(fontsize="small")
-    axes[-1].set_visible(False)
+    _save(fig, path)
+
+
+def _plot_gait_measured(r: _Run, m: _Measured, summary: dict, path: Path) -> None:
+    """Fig. 4.5: measured mean ± SD, the gait after IOC and (dashed) at the initial weights."""
+    pct = np.linspace(0.0, 100.0, SAMPLES)
+    after = summary["measured_metrics"]["after"]
+    label = METHOD_LABELS.get(r.method, r.method)
+    fig = _figure(13, 5.6)
+    axes = _gait_axes(fig)
+    for ax, key in zip(axes, QUANTITIES):
+        scale = _display_scale(key)
+        mean = m.mean[key] * scale
+        if key in m.sd:
+            band = m.sd[key] * scale
+            ax.fill_between(pct, mean - band, mean + band, color="0.8", lw=0, label="measured ± SD")
+        ax.plot(pct, mean, color="0.35", lw=1.2, label="measured mean")
+        ax.plot(pct, m.after[key] * scale, "C3-", lw=1.5, label=f"after {label}")
+        if m.before is not None:
+            ax.plot(pct, m.before[key] * scale, "C0--", lw=1.2, label="before IOC (initial weights)")
+        _gait_panel(ax, key, after["rmse"][key], after["pearson_r"][key], " after IOC")
+    axes[0].legend(fontsize="small")
+    task = m.task
+    fig.suptitle(f"Against the measured gait ({_fmt(task.get('speed'), 3)} m/s, "
+                 f"{task.get('n_cycles', '–')} cycles)")
+    _save(fig, path)
+
+
+def _plot_rmse_before_after(summary: dict, path: Path) -> None:
+    """Fig. 4.7: grouped bars of the RMSE before and after IOC; angles (rad) and GRF (BW) apart."""
+    metrics = summary["measured_metrics"]
+    series = [(name, metrics[when]["rmse"], colour) for when, name, colour in
+              (("before", "before IOC (initial weights)", "C0"), ("after", "after IOC", "C3"))
+              if metrics[when] is not None]
+    groups = [[k for k in QUANTITIES if QUANTITY_LABELS[k][2] == unit] for unit in ("rad", "BW")]
+    fig = _figure(9, 3.6)
+    axes = fig.subplots(1, 2, width_ratios=[len(g) for g in groups])
+    width = 0.8 / len(series)
+    for ax, keys in zip(axes, groups):
+        x = np.arange(len(keys))
+        for i, (name, rmse, colour) in enumerate(series):
+            values = [_number(rmse[k]) for k in keys]
+            bars = ax.bar(x + (i - (len(series) - 1) / 2) * width, values, width, color=colour, label=name)
+            ax.bar_label(bars, fmt="%.3g", fontsize="small")
+        ax.set_xticks(x, [QUANTITY_LABELS[k][0] for k in keys])
+        ax.set_ylabel(f"RMSE ({QUANTITY_LABELS[keys[0]][2]})")
+        ax.margins(y=0.15)
+        ax.grid(alpha=0.3, axis="y")
+    axes[0].legend(fontsize="small")
+    fig.suptitle("RMSE against the measured gait")
+    _save(fig, path)
+
+
+def _plot_emg(r: _Run, channels: Sequence[_EMGChannel], path: Path) -> None:
+    """Fig. 4.6: each mapped muscle's activation after IOC and its EMG envelope, scaled for display."""
+    rows, cols = _grid(len(channels))
+    fig = _figure(3.8 * cols, 2.6 * rows)
+    axes = fig.subplots(rows, cols, squeeze=False).ravel()
+    label = METHOD_LABELS.get(r.method, r.method)
+    for i, (ax, c) in enumerate(zip(axes, channels)):
+        env = c.scale * c.envelope
+        if c.sd is not None:
+            ax.fill_between(c.percent, env - c.scale * c.sd, env + c.scale * c.sd, color="0.8", lw=0)
+        ax.plot(c.percent, env, color="0.35", lw=1.2, label=f"EMG × {c.scale:.3g}")
+        ax.plot(c.percent, c.activation, "C0-", lw=1.5, label=f"activation ({label})")
+        ax.set_title(f"{c.channel} → {c.muscle}, r = {_corr(c.pearson_r)}", fontsize="medium")
+        ax.set_xlim(0, 100)
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize="small")
+        if i + cols >= len(channels):  # the lowest panel of its column
+            ax.set_xlabel("gait cycle (%)")
+    for ax in axes[len(channels):]:
+        ax.set_visible(False)
+    for ax in axes[::cols]:
+        ax.set_ylabel("activation")
+    fig.suptitle("Activation and EMG envelope\n(EMG scaled to the activation for display)", fontsize="medium")
     _save(fig, path)
 
 
@@ -479,6 +702,7 @@ def _markdown(s: dict, files: list[str], notes: list[str]) -> str:
             "|---" * (len(QUANTITIES) + 1) + "|",
             "| RMSE | " + " | ".join(_fmt(s["metrics"]["rmse"][k], 3) for k in QUANTITIES) + " |",
             "| r | " + " | ".join(_fmt(s["metrics"]["pearson_r"][k], 3) for k in QUANTITIES) + " |"]
+    out += _measured_markdown(s)
     if not p["success"]:
         notes = [f"the last prediction did not converge ({p['status']}): its gait is not a valid solution"] + notes
     if notes:
@@ -488,7 +712,47 @@ def _markdown(s: dict, files: list[str], notes: list[str]) -> str:
     return "\n".join(out) + "\n"
 
 
+def _measured_markdown(s: dict) -> list[str]:
+    """The Table-4.2-style comparison with the measured gait (nothing without one)."""
+    metrics = s.get("measured_metrics")
+    if metrics is None:
+        return []
+    task = s["measured_task"]
+    stride = _fmt(task.get("stride_time"), 3)
+    if task.get("stride_time_sd") is not None:
+        stride += f" ± {_fmt(task['stride_time_sd'], 2)}"
+    before, after = metrics["before"] or {}, metrics["after"]
+    out = ["", "## Against the measured gait", "",
+           f"- measured: speed {_fmt(task.get('speed'), 3)} m/s, stride time {stride} s, "
+           f"{task.get('n_cycles', '–')} cycles",
+           ("- before: the prediction at the initial weights" if before else
+            "- before: – (no prediction at the initial weights in first/predict)"),
+           "- after: the last prediction; RMSE in rad for angles and in body weights for GRF", "",
+           "| quantity | RMSE before | RMSE after | r before | r after |", "|---|---|---|---|---|"]
+    for k in QUANTITIES:
+        out.append(f"| {QUANTITY_LABELS[k][0]} ({QUANTITY_LABELS[k][2]}) "
+                   f"| {_fmt(before.get('rmse', {}).get(k), 3)} | {_fmt(after['rmse'][k], 3)} "
+                   f"| {_fmt(before.get('pearson_r', {}).get(k), 3)} | {_fmt(after['pearson_r'][k], 3)} |")
+    if s.get("emg"):
+        out += ["", "EMG against the activation after IOC (scale: display factor of the peak-normalised envelope)",
+                "", "| channel | muscle | scale | r |", "|---|---|---|---|"]
+        out += [f"| {ch} | {e['muscle']} | {_fmt(e['scale'], 3)} | {_fmt(e['pearson_r'], 3)} |"
+                for ch, e in s["emg"].items()]
+    return out
+
+
 # -- public -----------------------------------------------------------------------------------------
+def _plot_measured(r: _Run, m: _Measured, summary: dict, out: Path) -> list[str]:
+    """The figures of the measured comparison; their file names."""
+    _plot_gait_measured(r, m, summary, out / "gait_measured.png")
+    _plot_rmse_before_after(summary, out / "rmse_before_after.png")
+    files = ["gait_measured.png", "rmse_before_after.png"]
+    if m.emg:
+        _plot_emg(r, m.emg, out / "emg.png")
+        files.append("emg.png")
+    return files
+
+
 def build_report(run_dir: Path | str, out_dir: Path | str | None = None) -> Path:
     """Write the report of the IOC run folder ``run_dir`` into ``out_dir`` (default
     ``run_dir/report``) and return ``out_dir``. See the module docstring for the files.
@@ -500,8 +764,11 @@ def build_report(run_dir: Path | str, out_dir: Path | str | None = None) -> Path
     r = _load(run_dir)
     out.mkdir(parents=True, exist_ok=True)
     summary = _summary(r)
+    measured, notes = _load_measured(r)
+    if measured is not None:
+        summary |= _measured_summary(measured)
     x_label = "generation" if r.method == "ga" else "update"
-    files, notes = [], []
+    files = []
     _plot_weights(r, out / "weights.png", x_label)
     files.append("weights.png")
     if r.desired:
@@ -511,6 +778,8 @@ def build_report(run_dir: Path | str, out_dir: Path | str | None = None) -> Path
     files.append("gait.png")
     _plot_activations(r, out / "activations.png")
     files.append("activations.png")
+    if measured is not None:
+        files += _plot_measured(r, measured, summary, out)
     if not _pillow_available():
         notes.append("gait.gif not written: Pillow is not installed")
     elif not np.all(np.isfinite(r.predict.q)):

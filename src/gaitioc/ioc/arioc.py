@@ -172,6 +172,8 @@ def run_arioc(setup: InnerSetup, init: Sequence[float], out_dir: Path | str,
             ck.write_json(out_dir / ck.HISTORY_FILE, state["history"])
             ck.save_solution(out_dir / "last" / "track", trk)
             ck.save_solution(out_dir / "last" / "predict", pred)
+            if len(state["history"]) == 1 and pred.success:
+                ck.save_solution(out_dir / "first" / "predict", pred)
             if progress:
                 progress(record)
     return _finish(out_dir, state, names, config)

@@ -9,7 +9,10 @@ A run folder holds
 - ``state.pkl``    — everything needed to continue (weights, momentum, bounds, warm starts,
   history); replaced atomically after every update, so a killed run loses nothing finished.
 - ``history.json`` — one record per update (see :mod:`gaitioc.ioc.arioc` / :mod:`gaitioc.ioc.ga`).
-- ``last/predict/``, ``last/track/`` — the latest solutions as OpenSim files.
+- ``last/predict/``, ``last/track/`` — the latest solutions as OpenSim files; ``first/predict/`` —
+  the prediction at the initial weights (the "before IOC" gait of the report).
+- ``measured/`` — with a reference folder from ``gaitioc prepare``: its mean cycle (coordinates, GRF,
+  their SDs, EMG) and task.json, what the report compares the gait before and after IOC with.
 - ``result.json``  — written when the run ends (converged or out of updates).
 """
 from __future__ import annotations

@@ -1,0 +1,206 @@
+"""``gaitioc prepare`` on synthetic lab recordings: the recovered mean cycle against the truth the
+recording was made from (treadmill and overground), and malformed inputs.
+
+Round trip acceptance (issue 5): mean-cycle hip/knee/ankle within 2° RMSE, GRF within 2 % body
+weight (RMSE over the cycle), stride time within 1 %, for both treadmill and overground.
+"""
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from gaitioc.data.storage import read_table
+from gaitioc.data.synthetic_lab import synthesize_recording
+from gaitioc.model import load_preset
+from gaitioc.ocp.solve import predict
+from gaitioc.ocp.task import GaitTask
+
+TASK = GaitTask(speed=1.2, stride_time=1.0, nodes=15)
+WEIGHTS = {"effort": 1.0, "passive": 1.0, "torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
+JOINTS = [f"{j}_{s}" for s in ("r", "l") for j in ("hip_flexion", "knee_angle", "ankle_angle")]
+
+
+def _cli(*args):
+    return subprocess.run([sys.executable, "-m", "gaitioc.cli", *map(str, args)], capture_output=True, text=True)
+
+
+@pytest.fixture(scope="module")
+def desc():
+    return load_preset("gait11dof18musc")
+
+
+@pytest.fixture(scope="module")
+def solution(desc):
+    sol = predict(desc, TASK, WEIGHTS)
+    assert sol.success, sol.status
+    return sol
+
+
+@pytest.fixture(scope="module")
+def recordings(solution, desc, tmp_path_factory):
+    out = {}
+    for kind, frame in (("treadmill", ("y", "+x")), ("overground", ("z", "-y"))):
+        folder = tmp_path_factory.mktemp(kind)
+        rec = synthesize_recording(solution, desc, kind=kind, strides=4, seed=3, lab_vertical=frame[0],
+                                   lab_forward=frame[1])
+        out[kind] = (rec.write(folder), rec.truth)
+    return out
+
+
+def _prepare(files, out, *extra):
+    return _cli("prepare", "--trc", files["markers"], "--grf", files["forces"], "--static", files["static"],
+                "--emg", files["emg"], "--mass", 62.0, "--preset", "gait11dof18musc", "--out", out, *extra)
+
+
+@pytest.mark.parametrize("kind", ["treadmill", "overground"])
+def test_prepare_recovers_the_truth(kind, recordings, tmp_path):
+    files, truth = recordings[kind]
+    ref = tmp_path / "ref"
+    r = _prepare(files, ref)
+    assert r.returncode == 0, r.stderr
+    task = json.loads((ref / "task.json").read_text())
+    assert task["treadmill"] == (kind == "treadmill")
+    assert task["stride_time"] == pytest.approx(truth["stride_time"], rel=0.01)
+    assert task["speed"] == pytest.approx(truth["speed"], rel=0.02)
+    assert task["n_cycles"] >= 2
+    coords = read_table(ref / "coordinates.sto").to_radians()
+    pct = np.asarray(truth["cycle"]["percent"])
+    for name in JOINTS:
+        ours = np.interp(pct, 100 * coords.time / coords.time[-1], coords.column(name))
+        rmse = np.degrees(np.sqrt(np.mean((ours - np.asarray(truth["cycle"]["coordinates"][name])) ** 2)))
+        assert rmse < 2.0, (name, rmse)
+    grf = read_table(ref / "grf.sto")
+    bw = truth["mass"] * truth["gravity"]
+    for side in ("r", "l"):
+        for axis, key in (("x", "fx"), ("y", "fy")):
+            ours = np.interp(pct, 100 * grf.time / grf.time[-1], grf.column(f"ground_force_{side}_v{axis}"))
+            rmse = np.sqrt(np.mean((ours - np.asarray(truth["cycle"]["grf"][side][key])) ** 2)) / bw
+            assert rmse < 0.02, (side, axis, rmse)
+    emg = json.loads((ref / "emg.json").read_text())
+    assert emg["cycles"] == task["n_cycles"] and set(emg["muscles"].values()) <= set(truth["cycle"]["activations"])
+
+
+def _break(case: str, files: dict, tmp: Path) -> tuple[dict, list, str]:
+    """A copy of the recording broken in one way: (files, extra options, expected message part)."""
+    f = {k: tmp / Path(v).name for k, v in files.items()}
+    for k, v in files.items():
+        shutil.copy(v, f[k])
+    trc, mot = f["markers"], f["forces"]
+    lines = trc.read_text().splitlines()
+    extra: list = []
+
+    def edit(path: Path, new_lines):
+        path.write_text("\n".join(new_lines) + "\n")
+
+    if case == "missing_file":
+        f["markers"] = tmp / "nope.trc"
+        return f, extra, "not found"
+    if case == "unknown_type":
+        f["markers"] = trc.rename(trc.with_suffix(".xyz"))
+        return f, extra, "unknown marker file type"
+    if case == "truncated_header":
+        edit(trc, lines[:2])
+        return f, extra, trc.name
+    if case == "truncated_data":
+        edit(trc, lines[:40])
+        return f, extra, "NumFrames"
+    if case == "marker_count":
+        lines[2] = lines[2].replace(lines[2].split("\t")[3], str(int(lines[2].split("\t")[3]) + 1), 1)
+        edit(trc, lines)
+        return f, extra, "NumMarkers"
+    if case == "unknown_units":
+        lines[2] = lines[2].replace("mm", "inch")
+        edit(trc, lines)
+        return f, extra, "units"
+    if case == "non_numeric":
+        row = lines[10].split("\t")
+        row[5] = "abc"
+        lines[10] = "\t".join(row)
+        edit(trc, lines)
+        return f, extra, "abc"
+    if case == "mm_as_m":
+        lines[2] = lines[2].replace("mm", "m")
+        edit(trc, lines)
+        return f, extra, "millimetres"
+    if case == "marker_missing_everywhere":
+        header = lines[3].split("\t")
+        col = header.index("R.Heel")
+        for i in range(6, len(lines)):
+            row = lines[i].split("\t")
+            row[col:col + 3] = ["", "", ""]
+            lines[i] = "\t".join(row)
+        edit(trc, lines)
+        return f, extra, "R.Heel"
+    table = read_table(mot)
+    from gaitioc.data.storage import write_table
+
+    data, cols = table.data.copy(), list(table.columns)
+    if case == "no_vertical_grf":
+        keep = [j for j, c in enumerate(cols) if not c.startswith("ground_force_v")]
+        write_table(mot, table.time, [cols[j] for j in keep], data[:, keep])
+        return f, extra, "ground_force"
+    if case == "grf_nan_run":
+        data[100:200, cols.index("ground_force_vy")] = np.nan
+        write_table(mot, table.time, cols, data, allow_nonfinite=True)
+        return f, extra, "NaN"
+    if case == "cop_in_mm":
+        for j, c in enumerate(cols):
+            if "_p" in c:
+                data[:, j] *= 1000
+        write_table(mot, table.time, cols, data)
+        return f, extra, "millimetres"
+    if case == "no_heel_strike":
+        for j, c in enumerate(cols):  # the belts never carry more than 10 N
+            if "force_v" in c:
+                data[:, j] = 10.0 if c.endswith("vy") else 0.0
+        write_table(mot, table.time, cols, data)
+        return f, extra, "no full gait cycle"
+    if case == "mass_in_pounds":
+        return f, ["--mass", 136.7], "kg"
+    if case == "impossible_mass":
+        return f, ["--mass", -5], "mass"
+    if case == "emg_unknown_muscle":
+        return f, ["--emg-map", "TA=not_a_muscle"], "not_a_muscle"
+    if case == "static_without_head":
+        s = f["static"].read_text().splitlines()
+        names = s[3].split("\t")
+        s[3] = "\t".join("Top.Hat" if n == "Top.Head" else n for n in names)
+        edit(f["static"], s)
+        return f, extra, "height"
+    raise AssertionError(case)
+
+
+CASES = ["missing_file", "unknown_type", "truncated_header", "truncated_data", "marker_count", "unknown_units",
+         "non_numeric", "mm_as_m", "marker_missing_everywhere", "no_vertical_grf", "grf_nan_run", "cop_in_mm",
+         "no_heel_strike", "mass_in_pounds", "impossible_mass", "emg_unknown_muscle", "static_without_head"]
+
+
+@pytest.mark.parametrize("case", CASES)
+def test_malformed_input_is_one_line_exit_2_and_leaves_no_folder(case, recordings, tmp_path):
+    files, _ = recordings["treadmill"]
+    broken, extra, message = _break(case, files, tmp_path)
+    out = tmp_path / "ref"
+    args = ["prepare", "--trc", broken["markers"], "--grf", broken["forces"], "--static", broken["static"],
+            "--emg", broken["emg"], "--preset", "gait11dof18musc", "--out", out]
+    if "--mass" not in extra:
+        args += ["--mass", 62.0]
+    r = _cli(*args, *extra)
+    lines = r.stderr.strip().splitlines()
+    assert r.returncode == 2 and len(lines) == 1 and message.lower() in lines[0].lower(), r.stderr
+    assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".ref.")]
+
+
+def test_existing_output_is_not_overwritten_without_the_option(recordings, tmp_path):
+    files, _ = recordings["treadmill"]
+    out = tmp_path / "ref"
+    out.mkdir()
+    (out / "keep.txt").write_text("mine")
+    r = _prepare(files, out)
+    assert r.returncode == 2 and "--overwrite" in r.stderr
+    assert (out / "keep.txt").read_text() == "mine"
