@@ -365,6 +365,40 @@ def prepare_cmd(out: Path = OutOpt,
     typer.echo(f"wrote {out} (next: gaitioc ioc --reference {out} --out RUN)")
 
 
+@app.command("batch")
+def batch_cmd(plan: Path = typer.Argument(..., help="PLAN.toml: subjects x conditions (see gaitioc.batch.plan)."),
+              out: Path = OutOpt,
+              workers: int = typer.Option(2, "--workers", help="Jobs at a time on the local Ray instance."),
+              address: Optional[str] = typer.Option(None, "--address", help="Join this Ray cluster (e.g. auto or "
+                                                    "host:6379) instead of starting a local one."),
+              report: bool = typer.Option(True, "--report/--no-report", help="Write the batch report at the end.")) -> None:
+    """Run prepare + IOC for every job of a plan on Ray; rerun to continue (done jobs are kept)."""
+    try:
+        from gaitioc.batch.runner import run_batch
+    except ImportError as exc:
+        raise GaitiocError(f"gaitioc batch needs Ray ({exc}); pip install 'gaitioc[batch]'") from None
+    if not plan.is_file():
+        raise GaitiocError(f"plan not found: {plan}")
+
+    def show(event: dict) -> None:
+        c = event["counts"]
+        line = f"{event['id']}: {event['status']}"
+        if event.get("error"):
+            line += f" ({event['error']})"
+        typer.echo(f"{line}  [{c.get('done', 0)}/{event['total']} done, {c.get('failed', 0)} failed]")
+
+    result = run_batch(plan, out, address=address, workers=workers, progress=show)
+    failed = {k: v for k, v in result.status.items() if v == "failed"}
+    typer.echo(f"{len(result.results)} of {len(result.status)} jobs done, {len(failed)} failed "
+               f"({result.wall_time_s:.0f} s); {out}/summary.json")
+    if report and result.results:
+        from gaitioc.analysis.batch import write_batch_report
+
+        typer.echo(f"report: {write_batch_report(out)}")
+    if failed:
+        raise typer.Exit(1)
+
+
 @app.command("report")
 def report_cmd(run_dir: Path = typer.Argument(..., help="An IOC run folder (from gaitioc ioc or demo)."),
                out: Optional[Path] = typer.Option(None, "--out", help="Report folder (default RUN_DIR/report).")) -> None:

@@ -1,0 +1,461 @@
+"""The weights recovered over a batch of subjects and conditions against the task (Ch. 4.3.4).
+
+Input: the result records of a batch (:func:`gaitioc.batch.runner.load_results`), each with
+``subject``, ``condition``, ``stride_group``, ``mass``, ``leg_length``, ``speed``,
+``stride_time``, a ``weights`` dict and optionally ``rmse`` / ``pearson_r`` dicts (top level or
+under ``metrics``), ``dc_evaluations`` and ``wall_time_s``. The task variables are the body mass M, the dimensionless
+speed v̂ = v/√(l_leg g) and stride time t̂_s = t_s/√(l_leg/g) (eq. 4.12).
+
+- :func:`summary_table` — one row per trial (thesis tables), as text, Markdown or CSV;
+- :func:`task_correlations` — the Pearson matrix of M, v̂, t̂_s and every weight with p-values
+  (Table 4.3 on all trials; Tables 4.7 / 4.8 with ``group="normal"`` / ``"longer"``);
+- :func:`weight_vs_speed_figure` — each weight against v̂, a marker per subject, filled for normal
+  and hollow for longer strides (Fig. 4.10);
+- :func:`fit_weights_vs_task` — least squares ω_i = a_i + b_i v̂ + c_i t̂_s per weight, evaluated
+  clipped at 0 (weights are non-negative);
+- :func:`leave_one_condition_out` — refit without each condition and predict its weights;
+- :func:`write_batch_report` — all of it into a folder.
+"""
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Optional, Sequence
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.lines import Line2D
+from scipy import stats
+
+from gaitioc.analysis.metrics import dimensionless_speed, dimensionless_stride_time
+from gaitioc.data.storage import atomic_write_text, plain_values
+from gaitioc.errors import DataError
+
+__all__ = ["TextTable", "Correlations", "TaskFit", "task_values", "summary_table", "task_correlations",
+           "weight_vs_speed_figure", "fit_weights_vs_task", "leave_one_condition_out", "write_batch_report"]
+
+TASK_VARIABLES = ("M", "v_hat", "t_hat_s")
+LABELS = {"M": "M", "v_hat": "v̂", "t_hat_s": "t̂_s"}
+#: Usual order of the weights in tables (others follow in first-seen order).
+WEIGHT_ORDER = ("torso", "com_acc", "slide", "stability", "torso_effort", "effort", "passive")
+STRIDE_STYLES = {"normal": {"filled": True, "line": "-"}, "longer": {"filled": False, "line": "--"}}
+MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+REPORT_FILES = ("batch_report.md", "summary.csv", "correlations.json", "weights_vs_speed.png", "task_fit.json")
+
+
+# -- rows -----------------------------------------------------------------------------------
+def _natural(text: str) -> list:
+    return [int(p) if p.isdigit() else p.lower() for p in re.split(r"(\d+)", str(text))]
+
+
+def _sorted(rows: Sequence[dict]) -> list[dict]:
+    return sorted(rows, key=lambda r: (_natural(r.get("subject", "")), _natural(r.get("condition", ""))))
+
+
+def _label(row: dict) -> str:
+    return row.get("id") or f"{row.get('subject')}/{row.get('condition')}"
+
+
+def _need(row: dict, key: str) -> Any:
+    value = row.get(key)
+    if value is None:
+        raise DataError(f"result {_label(row)}: no '{key}' (needed for the task variables)")
+    return value
+
+
+def task_values(row: dict) -> dict[str, float]:
+    """M, v̂ and t̂_s of one result record (eq. 4.12)."""
+    leg = float(_need(row, "leg_length"))
+    return {"M": float(_need(row, "mass")), "v_hat": dimensionless_speed(float(_need(row, "speed")), leg),
+            "t_hat_s": dimensionless_stride_time(float(_need(row, "stride_time")), leg)}
+
+
+def _weights(row: dict) -> dict[str, float]:
+    weights = row.get("weights")
+    if not isinstance(weights, dict) or not weights:
+        raise DataError(f"result {_label(row)}: no 'weights'")
+    return weights
+
+
+def weight_names(rows: Sequence[dict]) -> list[str]:
+    """The weights present in any row, in :data:`WEIGHT_ORDER` first."""
+    seen: list[str] = []
+    for row in rows:
+        seen += [k for k in _weights(row) if k not in seen]
+    return sorted(seen, key=lambda k: (WEIGHT_ORDER.index(k) if k in WEIGHT_ORDER else len(WEIGHT_ORDER),
+                                       seen.index(k)))
+
+
+def _rmse(row: dict) -> dict:
+    return row.get("rmse") or (row.get("metrics") or {}).get("rmse") or {}
+
+
+def _require(rows: Sequence[dict], n: int, what: str) -> list[dict]:
+    rows = list(rows)
+    if len(rows) < n:
+        raise DataError(f"{what} needs at least {n} trials, got {len(rows)}")
+    return rows
+
+
+def _weight_matrix(rows: Sequence[dict], names: Sequence[str]) -> np.ndarray:
+    return np.array([[float(_weights(r).get(n, math.nan)) for n in names] for r in rows], dtype=float)
+
+
+# -- tables ---------------------------------------------------------------------------------
+@dataclass
+class TextTable:
+    """Columns and rows of values, shown as aligned text, Markdown or CSV."""
+
+    columns: list[str]
+    rows: list[list]
+    title: str = ""
+
+    def _cells(self) -> list[list[str]]:
+        return [[_format(v) for v in row] for row in self.rows]
+
+    def text(self) -> str:
+        cells = self._cells()
+        widths = [max([len(c)] + [len(r[i]) for r in cells]) for i, c in enumerate(self.columns)]
+        def line(values: Sequence[str]) -> str:
+            return "  ".join(v.rjust(w) for v, w in zip(values, widths)).rstrip()
+
+        out = ([self.title] if self.title else []) + [line(self.columns), line(["-" * w for w in widths])]
+        return "\n".join(out + [line(r) for r in cells]) + "\n"
+
+    def markdown(self) -> str:
+        out = [f"**{self.title}**", ""] if self.title else []
+        out += ["| " + " | ".join(self.columns) + " |", "|" + "|".join(self._alignment()) + "|"]
+        return "\n".join(out + ["| " + " | ".join(r) + " |" for r in self._cells()]) + "\n"
+
+    def _alignment(self) -> list[str]:
+        """Markdown column alignment: text columns left, numbers right."""
+        def is_text(i: int) -> bool:
+            return any(isinstance(row[i], str) for row in self.rows)
+        return [":---" if is_text(i) else "---:" for i in range(len(self.columns))]
+
+    def csv(self) -> str:
+        buf = io.StringIO()
+        writer = csv.writer(buf, lineterminator="\n")
+        writer.writerow(self.columns)
+        writer.writerows([["" if v is None else v for v in row] for row in self.rows])
+        return buf.getvalue()
+
+
+def _format(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, float):
+        return "nan" if math.isnan(value) else f"{value:.3f}"
+    return str(value)
+
+
+def summary_table(results: Sequence[dict]) -> TextTable:
+    """One row per trial, sorted by subject and condition: task, weights, gait errors, cost."""
+    rows = _sorted(results)
+    names = weight_names(rows)
+    rmse_keys: list[str] = []
+    for row in rows:
+        rmse_keys += [k for k in _rmse(row) if k not in rmse_keys]
+    columns = ["subject", "condition", "stride_group", "mass", "leg_length", "speed", "stride_time", "v_hat",
+               "t_hat_s", *(f"w_{n}" for n in names), *(f"rmse_{k}" for k in rmse_keys), "dc_evaluations",
+               "wall_time_s"]
+    table = []
+    for row in rows:
+        task = task_values(row)
+        weights, rmse = _weights(row), _rmse(row)
+        table.append([row.get("subject"), row.get("condition"), row.get("stride_group"), task["M"],
+                      row.get("leg_length"), row.get("speed"), row.get("stride_time"), task["v_hat"],
+                      task["t_hat_s"], *(weights.get(n) for n in names), *(rmse.get(k) for k in rmse_keys),
+                      row.get("dc_evaluations"), row.get("wall_time_s")])
+    return TextTable(columns, table, "Recovered weights per subject and condition")
+
+
+# -- correlations ---------------------------------------------------------------------------
+def _pearson(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Pearson r and its two-sided p-value (t-test with n - 2 degrees of freedom)."""
+    xc, yc = x - x.mean(), y - y.mean()
+    denominator = math.sqrt(float(xc @ xc) * float(yc @ yc))
+    if denominator == 0.0 or not math.isfinite(denominator):
+        return math.nan, math.nan
+    r = float(np.clip(xc @ yc / denominator, -1.0, 1.0))
+    dof = x.size - 2
+    if abs(r) == 1.0:
+        return r, 0.0
+    t = r * math.sqrt(dof / (1.0 - r * r))
+    return r, float(2.0 * stats.t.sf(abs(t), dof))
+
+
+@dataclass
+class Correlations:
+    """Pearson r and p between every pair of ``variables`` (M, v̂, t̂_s, then the weights)."""
+
+    variables: list[str]
+    r: np.ndarray
+    p: np.ndarray
+    n: int
+    group: Optional[str] = None
+
+    def value(self, a: str, b: str) -> float:
+        return float(self.r[self.variables.index(a), self.variables.index(b)])
+
+    def table(self) -> TextTable:
+        """The matrix as thesis Table 4.3 (4.7 / 4.8): r, with * for p < 0.05 and ** for p < 0.01."""
+        labels = [LABELS.get(v, v) for v in self.variables]
+        rows = []
+        for i, label in enumerate(labels):
+            cells = [f"{self.r[i, j]:+.2f}{_stars(self.p[i, j])}" if i != j else "1" for j in range(len(labels))]
+            rows.append([label, *cells])
+        who = f"{self.group} strides" if self.group else "all trials"
+        return TextTable(["", *labels], rows, f"Pearson correlations, {who} (n = {self.n}; * p < 0.05, ** p < 0.01)")
+
+    def to_dict(self) -> dict:
+        return {"group": self.group, "n": self.n, "variables": self.variables,
+                "r": _nan_to_none(self.r), "p": _nan_to_none(self.p)}
+
+
+def _stars(p: float) -> str:
+    return "" if not math.isfinite(p) else "**" if p < 0.01 else "*" if p < 0.05 else ""
+
+
+def _nan_to_none(a: np.ndarray) -> list:
+    return [[None if not math.isfinite(v) else float(v) for v in row] for row in a]
+
+
+def _group(rows: Sequence[dict], group: Optional[str]) -> list[dict]:
+    if group is None:
+        return list(rows)
+    chosen = [r for r in rows if r.get("stride_group", "normal") == group]
+    if not chosen:
+        raise DataError(f"no trials with stride_group '{group}'")
+    return chosen
+
+
+def task_correlations(rows: Sequence[dict], group: Optional[str] = None) -> Correlations:
+    """Pearson matrix of M, v̂, t̂_s and each weight over ``rows`` (only ``group``'s if given)."""
+    chosen = _require(_group(rows, group), 3, f"a correlation ({group or 'all'} strides)")
+    names = weight_names(chosen)
+    task = [task_values(r) for r in chosen]
+    data = np.column_stack([[t[v] for t in task] for v in TASK_VARIABLES] + [_weight_matrix(chosen, names)])
+    k = data.shape[1]
+    r, p = np.eye(k), np.zeros((k, k))
+    for i in range(k):
+        for j in range(i + 1, k):
+            r[i, j], p[i, j] = r[j, i], p[j, i] = _pearson(data[:, i], data[:, j])
+    return Correlations([*TASK_VARIABLES, *names], r, p, len(chosen), group)
+
+
+# -- figure ---------------------------------------------------------------------------------
+def _subject_styles(rows: Sequence[dict]) -> dict[str, tuple[str, Any]]:
+    subjects = list(dict.fromkeys(r["subject"] for r in rows))
+    colors = [f"C{i % 10}" for i in range(len(subjects))]
+    return {s: (MARKERS[i % len(MARKERS)], colors[i]) for i, s in enumerate(subjects)}
+
+
+def weight_vs_speed_figure(rows: Sequence[dict], path: Path) -> Path:
+    """Fig. 4.10: a panel per weight against v̂; markers per subject, hollow for longer strides."""
+    rows = _sorted(_require(rows, 1, "the weights-vs-speed figure"))
+    names, styles = weight_names(rows), _subject_styles(rows)
+    ncols = min(2, len(names))
+    nrows = math.ceil(len(names) / ncols)
+    fig = Figure(figsize=(4.2 * ncols, 3.2 * nrows + 0.6), layout="constrained")
+    FigureCanvasAgg(fig)
+    axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
+    v_hat = np.array([task_values(r)["v_hat"] for r in rows])
+    weights = _weight_matrix(rows, names)
+    for k, (ax, name) in enumerate(zip(axes, names)):
+        for i, row in enumerate(rows):
+            marker, color = styles[row["subject"]]
+            filled = STRIDE_STYLES.get(row.get("stride_group", "normal"), STRIDE_STYLES["normal"])["filled"]
+            ax.scatter(v_hat[i], weights[i, k], marker=marker, s=36, linewidths=1.2, edgecolors=color,
+                       facecolors=color if filled else "none", zorder=3)
+        _group_trends(ax, rows, v_hat, weights[:, k])
+        ax.set_title(f"ω {name}")
+        ax.set_xlabel("v̂ = v / √(l_leg g)")
+        ax.set_ylabel("weight")
+        ax.grid(alpha=0.3)
+    for ax in axes[len(names):]:
+        ax.set_visible(False)
+    fig.legend(handles=_legend_handles(styles, rows), loc="outside lower center",
+               ncols=min(8, len(styles) + 2), frameon=False, fontsize="small")
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    return path
+
+
+def _group_trends(ax, rows: Sequence[dict], x: np.ndarray, y: np.ndarray) -> None:
+    """A least-squares line of the weight against v̂ per stride group (grey, solid / dashed)."""
+    for group, style in STRIDE_STYLES.items():
+        mask = np.array([r.get("stride_group", "normal") == group for r in rows]) & np.isfinite(y)
+        if mask.sum() >= 2 and np.ptp(x[mask]) > 0:
+            slope, intercept = np.polyfit(x[mask], y[mask], 1)
+            xs = np.linspace(x[mask].min(), x[mask].max(), 2)
+            ax.plot(xs, intercept + slope * xs, style["line"], color="0.45", lw=1, zorder=2)
+
+
+def _legend_handles(styles: dict, rows: Sequence[dict]) -> list:
+    handles = [Line2D([], [], ls="", marker=m, color=c, label=s) for s, (m, c) in styles.items()]
+    groups = [g for g in STRIDE_STYLES if any(r.get("stride_group", "normal") == g for r in rows)]
+    for g in groups:
+        st = STRIDE_STYLES[g]
+        handles.append(Line2D([], [], ls=st["line"], marker="o", color="0.45",
+                              markerfacecolor="0.45" if st["filled"] else "none", label=f"{g} stride"))
+    return handles
+
+
+# -- linear model of the weights ------------------------------------------------------------
+@dataclass
+class TaskFit:
+    """ω_i = a_i + b_i v̂ + c_i t̂_s per weight (least squares); :meth:`evaluate` clips at 0."""
+
+    names: list[str]
+    coefficients: dict[str, tuple[float, float, float]]
+    rms_residual: dict[str, float] = field(default_factory=dict)
+    n: int = 0
+
+    def evaluate(self, v_hat, t_hat_s) -> dict[str, Any]:
+        """The predicted weights at (v̂, t̂_s) (scalars or arrays), never below 0."""
+        v, t = np.asarray(v_hat, dtype=float), np.asarray(t_hat_s, dtype=float)
+        out = {}
+        for name in self.names:
+            a, b, c = self.coefficients[name]
+            value = np.maximum(a + b * v + c * t, 0.0)
+            out[name] = float(value) if value.ndim == 0 else value
+        return out
+
+    def to_dict(self) -> dict:
+        return {"model": "w = a + b*v_hat + c*t_hat_s (evaluated clipped at >= 0)", "n": self.n,
+                "coefficients": {n: dict(zip("abc", self.coefficients[n])) for n in self.names},
+                "rms_residual": self.rms_residual}
+
+
+def fit_weights_vs_task(rows: Sequence[dict]) -> TaskFit:
+    """Fit each weight linearly in v̂ and t̂_s over ``rows`` (at least 3, not collinear)."""
+    rows = _require(rows, 3, "the linear fit of the weights")
+    names = weight_names(rows)
+    task = [task_values(r) for r in rows]
+    design = np.column_stack([np.ones(len(rows)), [t["v_hat"] for t in task], [t["t_hat_s"] for t in task]])
+    if np.linalg.matrix_rank(design) < 3:
+        raise DataError("the linear fit of the weights needs trials that vary in v̂ and t̂_s independently")
+    weights = _weight_matrix(rows, names)
+    coefficients, residual = {}, {}
+    for k, name in enumerate(names):
+        mask = np.isfinite(weights[:, k])
+        if np.linalg.matrix_rank(design[mask]) < 3:
+            raise DataError(f"weight '{name}' is missing in too many trials for the linear fit")
+        coef = np.linalg.lstsq(design[mask], weights[mask, k], rcond=None)[0]
+        coefficients[name] = tuple(float(c) for c in coef)
+        residual[name] = float(np.sqrt(np.mean((design[mask] @ coef - weights[mask, k]) ** 2)))
+    return TaskFit(names, coefficients, residual, len(rows))
+
+
+def leave_one_condition_out(rows: Sequence[dict]) -> dict:
+    """Refit without each condition and predict its trials' weights from their v̂, t̂_s.
+
+    Returns ``predictions`` (per held-out trial: predicted, recovered, abs_error by weight),
+    ``mean_abs_error`` by weight over all predictions and ``mean_abs_error_by_condition``.
+    """
+    rows = _sorted(_require(rows, 4, "leave-one-condition-out"))
+    conditions = list(dict.fromkeys(r["condition"] for r in rows))
+    if len(conditions) < 2:
+        raise DataError("leave-one-condition-out needs at least 2 conditions")
+    names = weight_names(rows)
+    predictions, by_condition = [], {}
+    for condition in conditions:
+        held = [r for r in rows if r["condition"] == condition]
+        try:
+            fit = fit_weights_vs_task([r for r in rows if r["condition"] != condition])
+        except DataError as exc:
+            raise DataError(f"leave-one-condition-out without '{condition}': {exc}") from None
+        errors = []
+        for row in held:
+            task = task_values(row)
+            predicted = fit.evaluate(task["v_hat"], task["t_hat_s"])
+            recovered = {n: _weights(row).get(n) for n in names}
+            error = {n: abs(predicted[n] - recovered[n]) if recovered[n] is not None else None for n in names}
+            errors.append(error)
+            predictions.append({"subject": row["subject"], "condition": condition, **task,
+                                "predicted": predicted, "recovered": recovered, "abs_error": error})
+        by_condition[condition] = _mean_errors(errors, names)
+    return {"conditions": conditions, "weights": names, "predictions": predictions,
+            "mean_abs_error": _mean_errors([p["abs_error"] for p in predictions], names),
+            "mean_abs_error_by_condition": by_condition}
+
+
+def _mean_errors(errors: Sequence[dict], names: Sequence[str]) -> dict[str, Optional[float]]:
+    out = {}
+    for n in names:
+        values = [e[n] for e in errors if e[n] is not None]
+        out[n] = float(np.mean(values)) if values else None
+    return out
+
+
+# -- report ---------------------------------------------------------------------------------
+def _attempt(what: str, fn, *args):
+    """``fn(*args)``, or the reason it cannot be computed (too few trials ...) for the report."""
+    try:
+        return fn(*args), None
+    except DataError as exc:
+        return None, f"{what}: not computed ({exc})"
+
+
+def _loco_table(loco: dict) -> TextTable:
+    names = loco["weights"]
+    rows = [[c, *(loco["mean_abs_error_by_condition"][c][n] for n in names)] for c in loco["conditions"]]
+    rows.append(["all", *(loco["mean_abs_error"][n] for n in names)])
+    return TextTable(["held-out condition", *names], rows, "Leave-one-condition-out: mean |predicted − recovered|")
+
+
+def _fit_table(fit: TaskFit) -> TextTable:
+    rows = [[n, *fit.coefficients[n], fit.rms_residual[n]] for n in fit.names]
+    return TextTable(["weight", "a", "b (v̂)", "c (t̂_s)", "rms residual"], rows,
+                     f"ω = a + b v̂ + c t̂_s (least squares, n = {fit.n})")
+
+
+def write_batch_report(out: Path, rows: Optional[Sequence[dict]] = None) -> Path:
+    """Write batch_report.md, summary.csv, correlations.json, weights_vs_speed.png, task_fit.json.
+
+    ``rows``: the result records (default: the done jobs of the batch folder ``out``). Parts that
+    need more trials than there are (a stride group with < 3 trials, a fit with collinear tasks)
+    are reported as not computed. Returns the path of batch_report.md.
+    """
+    out = Path(out)
+    if rows is None:
+        from gaitioc.batch.runner import load_results
+
+        rows = load_results(out)
+    rows = _sorted(_require(rows, 1, "the batch report"))
+    out.mkdir(parents=True, exist_ok=True)
+    table = summary_table(rows)
+    atomic_write_text(out / "summary.csv", table.csv())
+    notes, correlations = [], {}
+    groups = [None] + [g for g in STRIDE_STYLES if any(r.get("stride_group", "normal") == g for r in rows)]
+    for group in groups:
+        corr, note = _attempt(f"correlations ({group or 'all'})", task_correlations, rows, group)
+        correlations[group or "all"] = corr
+        notes += [note] if note else []
+    atomic_write_text(out / "correlations.json", json.dumps(
+        {k: c.to_dict() if c else None for k, c in correlations.items()}, indent=1) + "\n")
+    weight_vs_speed_figure(rows, out / "weights_vs_speed.png")
+    fit, note = _attempt("linear fit", fit_weights_vs_task, rows)
+    loco, loco_note = _attempt("leave-one-condition-out", leave_one_condition_out, rows)
+    notes += [n for n in (note, loco_note) if n]
+    atomic_write_text(out / "task_fit.json", json.dumps(plain_values(
+        {"fit": fit.to_dict() if fit else None, "leave_one_condition_out": loco}), indent=1) + "\n")
+    md = [f"# Batch report ({len(rows)} trials, {len({r['subject'] for r in rows})} subjects)", "",
+          table.markdown(), "## Task correlations", ""]
+    md += [c.table().markdown() for c in correlations.values() if c]
+    md += ["## Weights against speed", "", "![weights vs speed](weights_vs_speed.png)", "",
+           "## Linear model of the weights", ""]
+    md += [_fit_table(fit).markdown()] if fit else []
+    md += [_loco_table(loco).markdown()] if loco else []
+    md += (["## Not computed", ""] + [f"- {n}" for n in notes] + [""]) if notes else []
+    path = out / "batch_report.md"
+    atomic_write_text(path, "\n".join(md))
+    return path

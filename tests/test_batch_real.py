@@ -1,0 +1,74 @@
+"""A real batch: 8 synthetic lab recordings (2 subjects × 2 speeds × 2 stride lengths), each prepared
+and run through AR-IOC by :func:`gaitioc.batch.jobs.run_job` on a local Ray instance with 2
+workers; one worker is SIGKILLed in the middle of its IOC run.
+
+Acceptance (issue 5): the batch completes with every job's result exactly once, and the killed job
+resumes from its IOC checkpoint (the updates finished before the kill are not redone: their
+history records, wall times included, are unchanged).
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import threading
+import time
+
+import pytest
+
+ray = pytest.importorskip("ray")
+
+from gaitioc.batch import load_results, run_batch  # noqa: E402
+from gaitioc.batch.synthetic import write_synthetic_batch  # noqa: E402
+
+UPDATES = 2
+
+
+@pytest.fixture(scope="module")
+def plan(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("synthetic_batch")
+    return write_synthetic_batch(folder, subjects=(("S1", 62.0, 1.74), ("S2", 62.0, 1.74)),
+                                 defaults={"max_updates": UPDATES, "refit_paths": False})
+
+
+def _history(folder):
+    try:
+        return json.loads((folder / "ioc" / "history.json").read_text())
+    except (FileNotFoundError, json.JSONDecodeError):
+        return []
+
+
+def test_batch_of_eight_survives_a_killed_worker(plan, tmp_path):
+    out = tmp_path / "batch"
+    target = out / "jobs" / "S1" / "v1.0_normal"
+    killed = {}
+
+    def kill_after_first_update():
+        deadline = time.time() + 600
+        while time.time() < deadline and not (target / "result.json").exists():
+            history = _history(target)
+            if len(history) == 1:
+                pid = json.loads((target / "attempts.json").read_text())[-1]["pid"]
+                os.kill(pid, signal.SIGKILL)
+                killed.update(pid=pid, history=history)
+                return
+            time.sleep(0.05)
+
+    killer = threading.Thread(target=kill_after_first_update)
+    killer.start()
+    result = run_batch(plan, out, workers=2)
+    killer.join()
+    assert killed, "the target job finished its IOC before it could be killed"
+    assert result.ok, result.errors
+    rows = load_results(out)
+    assert len(rows) == 8 and len({r["id"] for r in rows}) == 8
+    attempts = json.loads((target / "attempts.json").read_text())
+    assert len(attempts) == 2 and attempts[0]["pid"] == killed["pid"] != attempts[1]["pid"]
+    history = _history(target)
+    assert [h["update"] for h in history] == list(range(1, UPDATES + 1))
+    assert history[0] == killed["history"][0]  # resumed from the checkpoint: update 1 not redone
+    for row in rows:
+        assert set(row["weights"]) == {"torso", "com_acc", "slide", "stability"}
+        assert row["updates"] == UPDATES and row["metrics"]["rmse"]["knee"] < 0.2
+    again = run_batch(plan, out, workers=2)
+    assert sorted(again.skipped) == sorted(r["id"] for r in rows) and not again.ran
