@@ -38,8 +38,10 @@ def _history(folder):
         return []
 
 
-def test_batch_of_eight_survives_a_killed_worker(plan, tmp_path):
-    out = tmp_path / "batch"
+@pytest.fixture(scope="module")
+def killed_batch(plan, tmp_path_factory):
+    """The batch run once, with the worker of S1/v1.0_normal killed after its first IOC update."""
+    out = tmp_path_factory.mktemp("run") / "batch"
     target = out / "jobs" / "S1" / "v1.0_normal"
     killed = {}
 
@@ -58,6 +60,11 @@ def test_batch_of_eight_survives_a_killed_worker(plan, tmp_path):
     killer.start()
     result = run_batch(plan, out, workers=2)
     killer.join()
+    return out, target, killed, result
+
+
+def test_batch_of_eight_survives_a_killed_worker(plan, killed_batch):
+    out, target, killed, result = killed_batch
     assert killed, "the target job finished its IOC before it could be killed"
     assert result.ok, result.errors
     rows = load_results(out)
@@ -72,3 +79,26 @@ def test_batch_of_eight_survives_a_killed_worker(plan, tmp_path):
         assert row["updates"] == UPDATES and row["metrics"]["rmse"]["knee"] < 0.2
     again = run_batch(plan, out, workers=2)
     assert sorted(again.skipped) == sorted(r["id"] for r in rows) and not again.ran
+
+
+def test_weights_for_an_unseen_speed_from_the_batch_fit(killed_batch, tmp_path):
+    """The batch's linear fit ω(v̂, t̂_s) drives a prediction at a speed no trial had."""
+    import subprocess
+    import sys
+
+    from gaitioc.analysis.batch import fit_weights_vs_task, write_batch_report
+    from gaitioc.analysis.metrics import dimensionless_speed, dimensionless_stride_time
+    from gaitioc.model import load_preset
+
+    out = killed_batch[0]
+    write_batch_report(out)
+    fit = fit_weights_vs_task(load_results(out))
+    leg = load_preset("gait11dof18musc").anthropometry.leg_length
+    expected = fit.evaluate(dimensionless_speed(1.15, leg), dimensionless_stride_time(1.05, leg))
+    r = subprocess.run([sys.executable, "-m", "gaitioc.cli", "predict", "--speed", "1.15", "--stride-time", "1.05",
+                        "--preset", "gait11dof18musc", "--weights-from", str(out), "--out", str(tmp_path / "p")],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    used = json.loads((tmp_path / "p" / "summary.json").read_text())["weights"]
+    for name, value in expected.items():
+        assert used[name] == pytest.approx(value, rel=1e-9)

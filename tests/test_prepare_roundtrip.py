@@ -204,3 +204,33 @@ def test_existing_output_is_not_overwritten_without_the_option(recordings, tmp_p
     r = _prepare(files, out)
     assert r.returncode == 2 and "--overwrite" in r.stderr
     assert (out / "keep.txt").read_text() == "mine"
+
+
+def test_prepare_reads_a_c3d_with_force_platforms(solution, desc, tmp_path):
+    rec = synthesize_recording(solution, desc, kind="overground", strides=3, seed=5)
+    files = rec.write(tmp_path / "lab", fmt="c3d")
+    ref = tmp_path / "ref"
+    r = _cli("prepare", "--trc", files["markers"], "--static", files["static"], "--mass", 62.0,
+             "--preset", "gait11dof18musc", "--out", ref)
+    assert r.returncode == 0, r.stderr
+    task = json.loads((ref / "task.json").read_text())
+    assert not task["treadmill"] and task["stride_time"] == pytest.approx(rec.truth["stride_time"], rel=0.01)
+    coords = read_table(ref / "coordinates.sto").to_radians()
+    pct = np.asarray(rec.truth["cycle"]["percent"])
+    ours = np.interp(pct, 100 * coords.time / coords.time[-1], coords.column("knee_angle_r"))
+    assert np.degrees(np.sqrt(np.mean((ours - rec.truth["cycle"]["coordinates"]["knee_angle_r"]) ** 2))) < 2.0
+
+
+def test_emg_ratio_of_a_halved_recording_is_one_half(recordings, tmp_path):
+    """Eq. 5.2 through the CLI: the same EMG at half the amplitude gives 0.5 in every channel."""
+    from gaitioc.data.storage import write_table
+
+    files, _ = recordings["treadmill"]
+    emg = read_table(files["emg"])
+    half = tmp_path / "half.sto"
+    write_table(half, emg.time, emg.columns, 0.5 * emg.data)
+    out = tmp_path / "ratio.json"
+    r = _cli("emg-ratio", "--trial", half, "--baseline", files["emg"], "--out", out)
+    assert r.returncode == 0, r.stderr
+    ratios = json.loads(out.read_text())["ratio"]
+    assert set(ratios) == set(emg.columns) and all(v == pytest.approx(0.5, rel=1e-9) for v in ratios.values())

@@ -127,14 +127,27 @@ def predict_cmd(speed: float = SpeedOpt, stride_time: float = StrideOpt, nodes: 
                 scheme: str = SchemeOpt, weights: str = WeightsOpt, out: Path = OutOpt,
                 preset: str = PresetOpt, description: Optional[Path] = DescOpt, mass: Optional[float] = MassOpt,
                 height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt,
-                full_cycle: bool = FullOpt) -> None:
+                full_cycle: bool = FullOpt,
+                weights_from: Optional[Path] = typer.Option(None, "--weights-from",
+                                                           help="A batch folder: take the tunable weights from its "
+                                                                "fit ω(v̂, t̂_s) at this speed and stride time.")) -> None:
     """Predict a half gait cycle by direct collocation (eq. 4.1 with the given weights)."""
     from gaitioc.ocp.solve import gait_model, predict
     from gaitioc.ocp.terms import default_weights, parse_weights
 
     task = _task(speed, stride_time, nodes, scheme)
     w = default_weights(**parse_weights(weights))
-    model = gait_model(resolve_model(preset, description, mass, height, leg_length))
+    desc = resolve_model(preset, description, mass, height, leg_length)
+    if weights_from is not None:
+        from gaitioc.analysis.batch import load_task_fit
+        from gaitioc.analysis.metrics import dimensionless_speed, dimensionless_stride_time
+
+        leg = desc.anthropometry.leg_length
+        fitted = load_task_fit(weights_from).evaluate(dimensionless_speed(speed, leg),
+                                                      dimensionless_stride_time(stride_time, leg))
+        w.update(fitted)
+        typer.echo("weights from the batch fit: " + ", ".join(f"{k}={v:.3f}" for k, v in fitted.items()))
+    model = gait_model(desc)
     _write_solution(predict(model, task, w), model, out, full_cycle)
 
 
@@ -363,6 +376,30 @@ def prepare_cmd(out: Path = OutOpt,
                f"speed {task['speed']:.3f} m/s ({'treadmill' if task['treadmill'] else 'overground'}), "
                f"v̂ = {task['dimensionless_speed']:.3f}, IK RMS marker error {task['ik']['rms_error_m']['mean'] * 100:.1f} cm")
     typer.echo(f"wrote {out} (next: gaitioc ioc --reference {out} --out RUN)")
+
+
+@app.command("emg-ratio")
+def emg_ratio_cmd(trial: Path = typer.Option(..., "--trial", help="Raw EMG of the trial (.sto/.mot/.csv/.c3d)."),
+                  baseline: Path = typer.Option(..., "--baseline", help="Raw EMG of the baseline condition."),
+                  channels: str = typer.Option("", "--channels", help="Channels, comma-separated (default all)."),
+                  out: Optional[Path] = typer.Option(None, "--out", help="Also write the ratios to this JSON file.")) -> None:
+    """Muscle activity ratio (eq. 5.2): integrated rectified EMG of a trial over a baseline's."""
+    from gaitioc.data.emg import activity_ratio
+    from gaitioc.data.tabular import read_emg
+
+    for f in (trial, baseline):
+        if not f.is_file():
+            raise GaitiocError(f"EMG file not found: {f}")
+    names = [c.strip() for c in channels.split(",") if c.strip()] or None
+    ratios = activity_ratio(read_emg(trial), read_emg(baseline), names)
+    for channel, ratio in ratios.items():
+        typer.echo(f"{channel:<12} {ratio:.3f}")
+    if out is not None:
+        import json
+
+        from gaitioc.data.storage import atomic_write_text
+
+        atomic_write_text(out, json.dumps({"trial": str(trial), "baseline": str(baseline), "ratio": ratios}, indent=1) + "\n")
 
 
 @app.command("batch")

@@ -335,6 +335,21 @@ class TaskFit:
                 "rms_residual": self.rms_residual}
 
 
+def load_task_fit(path: Path) -> TaskFit:
+    """The fit a batch report wrote (``task_fit.json`` of a batch folder, or the file itself)."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "task_fit.json"
+    try:
+        fit = json.loads(path.read_text())["fit"]
+        coefficients = {n: (c["a"], c["b"], c["c"]) for n, c in fit["coefficients"].items()}
+    except FileNotFoundError:
+        raise DataError(f"{path}: not found (run gaitioc batch with --report first)") from None
+    except (ValueError, KeyError, TypeError) as exc:
+        raise DataError(f"{path}: no weight fit in it ({exc})") from None
+    return TaskFit(list(coefficients), coefficients, dict(fit.get("rms_residual", {})), int(fit.get("n", 0)))
+
+
 def fit_weights_vs_task(rows: Sequence[dict]) -> TaskFit:
     """Fit each weight linearly in v̂ and t̂_s over ``rows`` (at least 3, not collinear)."""
     rows = _require(rows, 3, "the linear fit of the weights")
