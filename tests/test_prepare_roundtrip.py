@@ -17,12 +17,7 @@ import pytest
 
 from gaitioc.data.storage import read_table
 from gaitioc.data.synthetic_lab import synthesize_recording
-from gaitioc.model import load_preset
-from gaitioc.ocp.solve import predict
-from gaitioc.ocp.task import GaitTask
 
-TASK = GaitTask(speed=1.2, stride_time=1.0, nodes=15)
-WEIGHTS = {"effort": 1.0, "passive": 1.0, "torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
 JOINTS = [f"{j}_{s}" for s in ("r", "l") for j in ("hip_flexion", "knee_angle", "ankle_angle")]
 
 
@@ -31,15 +26,13 @@ def _cli(*args):
 
 
 @pytest.fixture(scope="module")
-def desc():
-    return load_preset("gait11dof18musc")
+def desc(walk_model):
+    return walk_model
 
 
 @pytest.fixture(scope="module")
-def solution(desc):
-    sol = predict(desc, TASK, WEIGHTS)
-    assert sol.success, sol.status
-    return sol
+def solution(walk_solution):
+    return walk_solution
 
 
 @pytest.fixture(scope="module")
@@ -181,8 +174,18 @@ CASES = ["missing_file", "unknown_type", "truncated_header", "truncated_data", "
          "no_heel_strike", "mass_in_pounds", "impossible_mass", "emg_unknown_muscle", "static_without_head"]
 
 
+def _cli_in_process(capsys, *args) -> tuple[int, str]:
+    """(exit code, stderr) of ``gaitioc.cli.main`` run in this process (no interpreter start-up)."""
+    from gaitioc.cli import main
+
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        main([str(a) for a in args])
+    return exit_info.value.code, capsys.readouterr().err
+
+
 @pytest.mark.parametrize("case", CASES)
-def test_malformed_input_is_one_line_exit_2_and_leaves_no_folder(case, recordings, tmp_path):
+def test_malformed_input_is_one_line_exit_2_and_leaves_no_folder(case, recordings, tmp_path, capsys):
     files, _ = recordings["treadmill"]
     broken, extra, message = _break(case, files, tmp_path)
     out = tmp_path / "ref"
@@ -190,9 +193,9 @@ def test_malformed_input_is_one_line_exit_2_and_leaves_no_folder(case, recording
             "--emg", broken["emg"], "--preset", "gait11dof18musc", "--out", out]
     if "--mass" not in extra:
         args += ["--mass", 62.0]
-    r = _cli(*args, *extra)
-    lines = r.stderr.strip().splitlines()
-    assert r.returncode == 2 and len(lines) == 1 and message.lower() in lines[0].lower(), r.stderr
+    code, stderr = _cli_in_process(capsys, *args, *extra)
+    lines = stderr.strip().splitlines()
+    assert code == 2 and len(lines) == 1 and message.lower() in lines[0].lower(), stderr
     assert not out.exists() and not [p for p in tmp_path.iterdir() if p.name.startswith(".ref.")]
 
 

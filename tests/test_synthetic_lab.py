@@ -17,26 +17,21 @@ from scipy.interpolate import CubicSpline
 from scipy.signal import butter, sosfiltfilt
 
 from gaitioc.data.synthetic_lab import STATIC_MARKERS, synthesize_recording
-from gaitioc.model import load_preset
 from gaitioc.model.markers import Marker, MarkerSet, marker_trajectories
-from gaitioc.ocp.solve import predict
-from gaitioc.ocp.task import GaitTask
+from conftest import WALK_TASK
 
-TASK = GaitTask(speed=1.2, stride_time=1.0, nodes=15)
-WEIGHTS = {"effort": 1.0, "passive": 1.0, "torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
+TASK = WALK_TASK
 NOISE = 0.001
 
 
 @pytest.fixture(scope="module")
-def desc():
-    return load_preset("gait11dof18musc")
+def desc(walk_model):
+    return walk_model
 
 
 @pytest.fixture(scope="module")
-def solution(desc):
-    sol = predict(desc, TASK, WEIGHTS)
-    assert sol.success, sol.status
-    return sol
+def solution(walk_solution):
+    return walk_solution
 
 
 @pytest.fixture(scope="module")

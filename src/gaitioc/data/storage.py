@@ -38,7 +38,7 @@ import numpy as np
 
 from gaitioc.errors import DataError
 
-__all__ = ["Table", "read_table", "write_table", "is_rotational", "RotationalRule", "atomic_write_text"]
+__all__ = ["Table", "read_table", "read_bytes", "write_table", "is_rotational", "RotationalRule", "atomic_write_text"]
 
 RotationalRule = Union[Callable[[str], bool], Iterable[str], None]
 
@@ -166,20 +166,25 @@ def _split(line: str) -> list[str]:
     return line.split()
 
 
-def read_table(path: Union[str, Path], allow_nonfinite: bool = False) -> Table:
-    """Read an OpenSim ``.sto``/``.mot`` file; raise :class:`DataError` on any malformed input.
-
-    ``allow_nonfinite``: accept ``NaN``/``inf`` values (default: reject them).
-    """
-    path = Path(path)
+def read_bytes(path: Path) -> bytes:
+    """The bytes of a data file; a missing, unreadable or directory path is a one-line DataError."""
     try:
-        raw = path.read_bytes()
+        return Path(path).read_bytes()
     except FileNotFoundError:
         raise DataError(f"{path}: file not found") from None
     except IsADirectoryError:
         raise DataError(f"{path}: is a directory, not a data file") from None
     except OSError as exc:
         raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+
+
+def read_table(path: Union[str, Path], allow_nonfinite: bool = False) -> Table:
+    """Read an OpenSim ``.sto``/``.mot`` file; raise :class:`DataError` on any malformed input.
+
+    ``allow_nonfinite``: accept ``NaN``/``inf`` values (default: reject them).
+    """
+    path = Path(path)
+    raw = read_bytes(path)
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:

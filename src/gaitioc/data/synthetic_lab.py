@@ -85,7 +85,6 @@ PLATE_WIDTH = 0.6
 BELT_LENGTH = 1.6
 BELT_WIDTH = 0.5
 SIDES = ("r", "l")
-_AXES = {"x": 0, "y": 1, "z": 2}
 
 
 # -- the periodic stride ------------------------------------------------------------------------
@@ -185,23 +184,11 @@ class _Stride:
 
 
 # -- lab frame ----------------------------------------------------------------------------------
-def _axis(spec: str) -> np.ndarray:
-    spec = spec.strip().lower()
-    sign = -1.0 if spec.startswith("-") else 1.0
-    name = spec.lstrip("+-")
-    if name not in _AXES:
-        raise DataError(f"lab axis '{spec}': expected x, y or z with an optional sign")
-    e = np.zeros(3)
-    e[_AXES[name]] = sign
-    return e
-
-
 def lab_rotation(vertical: str = "y", forward: str = "+x") -> np.ndarray:
-    """R (lab ← model): the model's forward, up and right (= forward × up) as lab vectors."""
-    f, u = _axis(forward), _axis(vertical)
-    if abs(f @ u) > 0:
-        raise DataError(f"lab forward '{forward}' and vertical '{vertical}' must be different axes")
-    return np.column_stack([f, u, np.cross(f, u)])
+    """R (lab ← model): the inverse of :func:`gaitioc.data.frames.rotation` of that lab frame."""
+    from gaitioc.data.frames import LabFrame, rotation
+
+    return rotation(LabFrame(vertical=vertical, forward=forward)).T
 
 
 # -- pieces of the recording --------------------------------------------------------------------

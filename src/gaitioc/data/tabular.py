@@ -25,6 +25,7 @@ import numpy as np
 
 from gaitioc.data.forces import check_cop_units
 from gaitioc.data.recording import EMG, Forces, ForceSet, Markers
+from gaitioc.data.storage import read_bytes
 from gaitioc.data.trc import unit_scale
 from gaitioc.errors import DataError
 
@@ -62,14 +63,7 @@ class _Csv:
 
     def _lines(self) -> list[str]:
         path = self.path
-        try:
-            raw = path.read_bytes()
-        except FileNotFoundError:
-            raise DataError(f"{path}: file not found") from None
-        except IsADirectoryError:
-            raise DataError(f"{path}: is a directory, not a data file") from None
-        except OSError as exc:
-            raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+        raw = read_bytes(path)
         if b"\x00" in raw:
             raise DataError(f"{path}: not a text file (contains NUL bytes)")
         text = raw.decode("utf-8-sig", errors="replace")

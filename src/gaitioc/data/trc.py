@@ -25,7 +25,7 @@ from typing import Union
 import numpy as np
 
 from gaitioc.data.recording import Markers
-from gaitioc.data.storage import atomic_write_text
+from gaitioc.data.storage import atomic_write_text, read_bytes
 from gaitioc.errors import DataError
 
 __all__ = ["read_trc", "write_trc", "UNIT_SCALE", "unit_scale"]
@@ -45,14 +45,7 @@ def unit_scale(units: str, where: str) -> float:
 
 
 def _read_lines(path: Path) -> list[str]:
-    try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise DataError(f"{path}: file not found") from None
-    except IsADirectoryError:
-        raise DataError(f"{path}: is a directory, not a data file") from None
-    except OSError as exc:
-        raise DataError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    raw = read_bytes(path)
     if b"\x00" in raw:
         raise DataError(f"{path}: not a text file (contains NUL bytes)")
     text = raw.decode("utf-8", errors="replace")
