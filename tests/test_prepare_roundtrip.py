@@ -51,11 +51,15 @@ def _prepare(files, out, *extra):
                 "--emg", files["emg"], "--mass", 62.0, "--preset", "gait11dof18musc", "--out", out, *extra)
 
 
+#: The overground and C3D round trips skip the muscle-path refit (~15 s); the treadmill one refits.
+NO_REFIT = {"treadmill": (), "overground": ("--no-refit-paths",)}
+
+
 @pytest.mark.parametrize("kind", ["treadmill", "overground"])
 def test_prepare_recovers_the_truth(kind, recordings, tmp_path):
     files, truth = recordings[kind]
     ref = tmp_path / "ref"
-    r = _prepare(files, ref)
+    r = _prepare(files, ref, *NO_REFIT[kind])
     assert r.returncode == 0, r.stderr
     task = json.loads((ref / "task.json").read_text())
     assert task["treadmill"] == (kind == "treadmill")
@@ -214,7 +218,7 @@ def test_prepare_reads_a_c3d_with_force_platforms(solution, desc, tmp_path):
     files = rec.write(tmp_path / "lab", fmt="c3d")
     ref = tmp_path / "ref"
     r = _cli("prepare", "--trc", files["markers"], "--static", files["static"], "--mass", 62.0,
-             "--preset", "gait11dof18musc", "--out", ref)
+             "--preset", "gait11dof18musc", "--no-refit-paths", "--out", ref)
     assert r.returncode == 0, r.stderr
     task = json.loads((ref / "task.json").read_text())
     assert not task["treadmill"] and task["stride_time"] == pytest.approx(rec.truth["stride_time"], rel=0.01)

@@ -357,6 +357,9 @@ def prepare_cmd(out: Path = OutOpt,
                 speed: Optional[float] = typer.Option(None, "--speed", help="Walking (belt) speed (m/s), if known."),
                 threshold: float = typer.Option(50.0, "--threshold", help="Heel-strike threshold on vertical GRF (N)."),
                 name: Optional[str] = typer.Option(None, "--name", help="Subject/trial name for task.json."),
+                refit_paths: bool = typer.Option(True, "--refit-paths/--no-refit-paths",
+                                                 help="Refit the polynomial muscle paths to the scaled geometry "
+                                                      "(~15 s; without it their coefficients are scaled)."),
                 overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output folder.")) -> None:
     """Turn a lab recording into a reference folder for gaitioc track / ioc (thesis Fig. 4.9)."""
     from gaitioc.data.prepare import PrepareOptions, prepare
@@ -369,7 +372,7 @@ def prepare_cmd(out: Path = OutOpt,
         mapping[k.strip()] = v.strip()
     options = PrepareOptions(mass=mass, height=height, leg_length=leg_length, preset=preset, vertical=vertical,
                              forward=forward, treadmill=treadmill, speed=speed, threshold=threshold,
-                             emg_map=mapping, name=name)
+                             emg_map=mapping, name=name, refit_paths=refit_paths)
     task = prepare(out, markers, grf, options, static_file=static, emg_file=emg, ik_file=ik,
                    external_loads=external_loads, overwrite=overwrite, progress=typer.echo)
     typer.echo(f"{task['n_cycles']} cycle(s): stride time {task['stride_time']:.3f} ± {task['stride_time_sd']:.3f} s, "

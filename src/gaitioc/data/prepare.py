@@ -290,6 +290,7 @@ def _prepare_into(folder: Path, markers_file: Path, grf_file: Optional[Path], op
     from gaitioc.data.frames import to_model_frame
     from gaitioc.data.events import heel_strikes, toe_offs
 
+    _check_emg_map(options)
     markers, forces, analogs = _read_markers(markers_file)
     if grf_file is not None:
         forces = _read_forces(grf_file, external_loads)
@@ -384,6 +385,17 @@ def _prepare_into(folder: Path, markers_file: Path, grf_file: Optional[Path], op
 
     atomic_write_text(folder / "task.json", json.dumps(plain_values(task), indent=1) + "\n")
     return task
+
+
+def _check_emg_map(options: PrepareOptions) -> None:
+    """Every ``--emg-map`` target is a muscle of the preset (checked before the long steps)."""
+    from gaitioc.model import load_preset
+
+    muscles = load_preset(options.preset).muscle_names
+    for channel, muscle in options.emg_map.items():
+        if muscle not in muscles:
+            raise DataError(f"EMG channel '{channel}' is mapped to '{muscle}', which is not a muscle of "
+                            f"{options.preset} ({', '.join(muscles)})")
 
 
 def _known_labels(preset: str) -> set[str]:
