@@ -129,7 +129,8 @@ def test_our_ik_agrees_with_opensims_ik_on_the_real_recording(subject01_referenc
 def test_importing_opensims_ik_gives_its_angles(tmp_path):
     out = tmp_path / "ref"
     r = _cli("prepare", "--trc", SUBJECT01 / "subject01_walk.trc", "--grf", SUBJECT01 / "subject01_walk_grf.mot",
-             "--ik", SUBJECT01 / "subject01_walk_IK.mot", "--mass", 72.6, "--height", 1.8, "--out", out)
+             "--ik", SUBJECT01 / "subject01_walk_IK.mot", "--mass", 72.6, "--height", 1.8, "--no-refit-paths",
+             "--out", out)
     assert r.returncode == 0, r.stderr
     from gaitioc.data.storage import read_table
 

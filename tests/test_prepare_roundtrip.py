@@ -55,12 +55,21 @@ def _prepare(files, out, *extra):
 NO_REFIT = {"treadmill": (), "overground": ("--no-refit-paths",)}
 
 
+@pytest.fixture(scope="module")
+def prepared(recordings, tmp_path_factory):
+    """kind → the reference folder gaitioc prepare made of that recording."""
+    refs = {}
+    for kind, (files, _) in recordings.items():
+        refs[kind] = tmp_path_factory.mktemp(f"ref_{kind}") / "ref"
+        r = _prepare(files, refs[kind], *NO_REFIT[kind])
+        assert r.returncode == 0, r.stderr
+    return refs
+
+
 @pytest.mark.parametrize("kind", ["treadmill", "overground"])
-def test_prepare_recovers_the_truth(kind, recordings, tmp_path):
-    files, truth = recordings[kind]
-    ref = tmp_path / "ref"
-    r = _prepare(files, ref, *NO_REFIT[kind])
-    assert r.returncode == 0, r.stderr
+def test_prepare_recovers_the_truth(kind, recordings, prepared):
+    _, truth = recordings[kind]
+    ref = prepared[kind]
     task = json.loads((ref / "task.json").read_text())
     assert task["treadmill"] == (kind == "treadmill")
     assert task["stride_time"] == pytest.approx(truth["stride_time"], rel=0.01)
@@ -241,3 +250,18 @@ def test_emg_ratio_of_a_halved_recording_is_one_half(recordings, tmp_path):
     assert r.returncode == 0, r.stderr
     ratios = json.loads(out.read_text())["ratio"]
     assert set(ratios) == set(emg.columns) and all(v == pytest.approx(0.5, rel=1e-9) for v in ratios.values())
+
+
+def test_ioc_on_a_prepared_reference_folder_reports_against_the_measured_gait(prepared, tmp_path):
+    """gaitioc ioc --reference REF takes speed, stride time and the subject model from REF."""
+    run = tmp_path / "run"
+    r = _cli("ioc", "--reference", prepared["treadmill"], "--max-updates", 1, "--workers", 0, "--out", run)
+    assert r.returncode == 0, r.stderr
+    task = json.loads((prepared["treadmill"] / "task.json").read_text())
+    setup = json.loads((run / "run.json").read_text())
+    assert setup["task"]["speed"] == pytest.approx(task["speed"]) and setup["task"]["stride_time"] == pytest.approx(task["stride_time"])
+    assert setup["model_name"] == json.loads((prepared["treadmill"] / "model.json").read_text())["name"]
+    report = json.loads((run / "report" / "report.json").read_text())
+    before, after = report["measured_metrics"]["before"], report["measured_metrics"]["after"]
+    assert before is not None and after["rmse"]["knee"] < 0.15  # the reference is this model's own gait
+    assert (run / "report" / "gait_measured.png").is_file() and (run / "measured" / "emg.sto").is_file()
