@@ -32,9 +32,25 @@ from typing import Mapping, Optional
 
 import numpy as np
 
+from gaitioc.analysis.metrics import dimensionless_speed, dimensionless_stride_time
 from gaitioc.data import cycles as cyc
+from gaitioc.data.events import heel_strikes, toe_offs
+from gaitioc.data.feet import assign_to_feet
+from gaitioc.data.filters import fill_gaps, smooth_forces, smooth_markers
+from gaitioc.data.emg import emg_envelope
+from gaitioc.data.forces import read_forces
+from gaitioc.data.frames import apply_frame, to_model_frame
+from gaitioc.data.ik import IKResult, inverse_kinematics
 from gaitioc.data.recording import EMG, Forces, Markers
+from gaitioc.data.static import LANDMARKS, calibrate
+from gaitioc.data.storage import atomic_write_text, plain_values, read_table, write_table
+from gaitioc.data.tabular import read_emg, read_forces_csv, read_markers_csv
+from gaitioc.data.trc import read_trc
 from gaitioc.errors import DataError
+from gaitioc.model import load_preset
+from gaitioc.model.markers import default_marker_set
+from gaitioc.model.pathfit import fit_paths
+from gaitioc.model.scaling import scale
 
 G = 9.80665
 #: Tolerated difference between the given body mass and the one the GRF implies.
@@ -43,6 +59,8 @@ MASS_TOLERANCE = 0.25
 TREADMILL_PELVIS_SPEED = 0.25
 #: Shoulder markers move with the shoulder girdle, not rigidly with the trunk: low IK weight.
 IK_WEIGHTS = {"R.Acromium": 0.1, "L.Acromium": 0.1, "RSHO": 0.1, "LSHO": 0.1, "Top.Head": 0.1}
+#: Markers whose forward progression is the pelvis's (overground speed, treadmill detection).
+PELVIS_MARKERS = ("R.ASIS", "L.ASIS", "V.Sacral", "RASI", "LASI", "RPSI", "LPSI", "SACR")
 
 
 @dataclass
@@ -66,8 +84,6 @@ class PrepareOptions:
 def _read_markers(path: Path) -> tuple[Markers, Optional[Forces], Optional[EMG]]:
     suffix = path.suffix.lower()
     if suffix == ".trc":
-        from gaitioc.data.trc import read_trc
-
         return read_trc(path), None, None
     if suffix == ".c3d":
         from gaitioc.data.c3d import read_c3d
@@ -75,16 +91,12 @@ def _read_markers(path: Path) -> tuple[Markers, Optional[Forces], Optional[EMG]]
         rec = read_c3d(path)
         return rec.markers, rec.forces, rec.analogs
     if suffix == ".csv":
-        from gaitioc.data.tabular import read_markers_csv
-
         return read_markers_csv(path), None, None
     raise DataError(f"{path}: unknown marker file type '{suffix}' (use .trc, .c3d or .csv)")
 
 
 def _read_forces(path: Path, external_loads: Optional[Path]) -> Forces:
     if path.suffix.lower() in (".mot", ".sto"):
-        from gaitioc.data.forces import read_forces
-
         xml = external_loads
         if xml is None and path.with_suffix(".xml").is_file():
             xml = path.with_suffix(".xml")
@@ -97,8 +109,6 @@ def _read_forces(path: Path, external_loads: Optional[Path]) -> Forces:
             raise DataError(f"{path}: the C3D file has no force platforms")
         return forces
     if path.suffix.lower() == ".csv":
-        from gaitioc.data.tabular import read_forces_csv
-
         return read_forces_csv(path)
     raise DataError(f"{path}: unknown GRF file type '{path.suffix}' (use .mot, .sto, .c3d or .csv)")
 
@@ -112,8 +122,6 @@ def _find(markers: Markers, names) -> Optional[np.ndarray]:
 
 def _foot_positions(markers: Markers, time: np.ndarray) -> dict[str, np.ndarray]:
     """Heel–toe midpoint of each foot, interpolated to the force samples."""
-    from gaitioc.data.static import LANDMARKS
-
     out = {}
     for side in ("r", "l"):
         parts = [p for p in (_find(markers, LANDMARKS[f"heel_{side}"]), _find(markers, LANDMARKS[f"toe_{side}"]),
@@ -135,8 +143,6 @@ def _belt_speed(markers: Markers, feet, threshold: float) -> float:
     marker above the contact point forward a little, so the fastest marker is the least biased.
     The mean over the two feet.
     """
-    from gaitioc.data.static import LANDMARKS
-
     speeds = []
     for side in ("r", "l"):
         loaded = np.interp(markers.time, feet.time, (feet.force[side][:, 1] > threshold).astype(float)) > 0.5
@@ -217,8 +223,6 @@ def _average_grf(feet, cycles, treadmill_speed: float, pelvis_x):
 
 
 def _write_reference(folder: Path, stride_time: float, coords, coords_sd, desc, grf, grf_sd) -> None:
-    from gaitioc.data.storage import write_table
-
     t = np.linspace(0.0, stride_time, 101)
     names = list(coords)
     rot = [desc.coordinate(n).kind == "rotational" if n in desc.coordinate_names else True for n in names]
@@ -233,9 +237,6 @@ def _write_reference(folder: Path, stride_time: float, coords, coords_sd, desc, 
 
 
 def _emg_reference(folder: Path, emg: EMG, cycles, emg_map: Mapping[str, str], muscles) -> dict:
-    from gaitioc.data.emg import emg_envelope
-    from gaitioc.data.storage import write_table
-
     env = emg_envelope(emg, normalise=None)
     t = np.linspace(0.0, float(np.mean([b - a for a, b in cycles])), 101)
     avg = cyc.average_cycles(env.time, env.data, cycles)
@@ -285,11 +286,6 @@ def prepare(out: Path, markers_file: Path, grf_file: Optional[Path], options: Pr
 
 def _prepare_into(folder: Path, markers_file: Path, grf_file: Optional[Path], options: PrepareOptions,
                   static_file, emg_file, ik_file, external_loads, say) -> dict:
-    from gaitioc.data.feet import assign_to_feet
-    from gaitioc.data.filters import fill_gaps, smooth_forces, smooth_markers
-    from gaitioc.data.frames import to_model_frame
-    from gaitioc.data.events import heel_strikes, toe_offs
-
     _check_emg_map(options)
     markers, forces, analogs = _read_markers(markers_file)
     if grf_file is not None:
@@ -301,75 +297,47 @@ def _prepare_into(folder: Path, markers_file: Path, grf_file: Optional[Path], op
     say(f"lab frame: {frame.get('description', frame)}")
     known = _known_labels(options.preset)
     markers = smooth_markers(fill_gaps(markers, required=[m for m in markers.labels if m in known]))
-    forces = smooth_forces(forces)
-    feet = assign_to_feet(forces, _foot_positions(markers, forces.time))
+    feet = assign_to_feet(smooth_forces(forces), _foot_positions(markers, forces.time))
     hs = {s: heel_strikes(feet.time, feet.force[s][:, 1], options.threshold) for s in ("r", "l")}
     to = {s: toe_offs(feet.time, feet.force[s][:, 1], options.threshold) for s in ("r", "l")}
-    t_lo, t_hi = max(markers.time[0], forces.time[0]), min(markers.time[-1], forces.time[-1])
+    t_lo, t_hi = max(markers.time[0], feet.time[0]), min(markers.time[-1], feet.time[-1])
     cycles, rejected = _valid_cycles(hs, to, t_lo, t_hi)
     strides = np.array([b - a for a, b in cycles])
     say(f"{len(cycles)} gait cycle(s), stride time {strides.mean():.3f} s")
-
-    pelvis = np.nanmean(np.stack([markers[m][:, 0] for m in markers.labels
-                                  if m in ("R.ASIS", "L.ASIS", "V.Sacral", "RASI", "LASI", "RPSI", "LPSI", "SACR")]
-                                 or [markers.xyz[:, :, 0].mean(axis=1)]), axis=0)
-    pelvis_speed = cyc.overground_speed(markers.time, pelvis, cycles)
-    treadmill = options.treadmill if options.treadmill is not None else abs(pelvis_speed) < TREADMILL_PELVIS_SPEED
-    belt = 0.0
-    if treadmill:
-        belt = _belt_speed(markers, feet, options.threshold)
-        speed = options.speed if options.speed is not None else belt + pelvis_speed
-    else:
-        speed = options.speed if options.speed is not None else pelvis_speed
-    if not 0.1 < speed < 4.0:
-        raise DataError(f"walking speed {speed:.2f} m/s is outside 0.1-4 m/s; check the lab frame and units "
-                        "(or give --speed)")
-    bw = [np.mean(np.interp(np.linspace(a, b, 500), feet.time, feet.force["r"][:, 1] + feet.force["l"][:, 1]))
-          for a, b in cycles]
-    grf_mass = float(np.mean(bw) / G)
-    if abs(grf_mass - options.mass) > MASS_TOLERANCE * options.mass:
-        raise DataError(f"--mass is {options.mass:g} kg but the vertical GRF averages {grf_mass:.1f} kg over the "
-                        "cycles; check the mass (kg, not lb) and the force units")
+    speed, treadmill, belt, pelvis_speed = _walking_speed(markers, feet, cycles, options)
+    grf_mass = _mass_from_grf(feet, cycles, options.mass)
 
     desc, marker_set, calibration = _subject_model(options, static_file, frame, say)
     if ik_file is not None:
         ik = _import_ik(ik_file, desc)
     else:
-        from gaitioc.data.ik import inverse_kinematics
-
         span = (markers.time >= cycles[0][0] - 0.05) & (markers.time <= cycles[-1][1] + 0.05)
-        trial = Markers(markers.time[span], markers.labels, markers.xyz[span], markers.source)
         say(f"inverse kinematics on {span.sum()} frames ...")
-        ik = inverse_kinematics(desc, marker_set, trial, weights=IK_WEIGHTS)
-    coords, coords_sd = _average_coordinates(ik, cycles, belt if treadmill else 0.0)
-    pelvis_ik = ik.coordinate("pelvis_tx") + (belt if treadmill else 0.0) * (ik.time - ik.time[0])
-    grf, grf_sd = _average_grf(feet, cycles, belt if treadmill else 0.0,
-                               np.interp(feet.time, ik.time, pelvis_ik, left=np.nan, right=np.nan))
+        ik = inverse_kinematics(desc, marker_set, Markers(markers.time[span], markers.labels, markers.xyz[span],
+                                                          markers.source), weights=IK_WEIGHTS)
+    coords, coords_sd = _average_coordinates(ik, cycles, belt)
+    pelvis_ik = ik.coordinate("pelvis_tx") + belt * (ik.time - ik.time[0])
+    grf, grf_sd = _average_grf(feet, cycles, belt, np.interp(feet.time, ik.time, pelvis_ik, left=np.nan, right=np.nan))
     stride_time = float(strides.mean())
     _write_reference(folder, stride_time, coords, coords_sd, desc, grf, grf_sd)
-    from gaitioc.data.storage import write_table
-
     write_table(folder / "ik.sto", ik.time, ik.coordinate_names,
                 np.column_stack([np.degrees(ik.q[:, j]) if desc.coordinate(n).kind == "rotational" else ik.q[:, j]
                                  for j, n in enumerate(ik.coordinate_names)]), in_degrees=True)
     desc.save(folder / "model.json")
     marker_set.save(folder / "markers.json")
-
     emg_info = None
     if emg_file is not None or analogs is not None:
-        emg = _read_emg(emg_file) if emg_file is not None else analogs
+        emg = read_emg(emg_file) if emg_file is not None else analogs
         emg_info = _emg_reference(folder, emg, cycles, options.emg_map, desc.muscle_names)
 
     a = desc.anthropometry
-    from gaitioc.analysis.metrics import dimensionless_speed, dimensionless_stride_time
-
     task = {
-        "speed": float(speed), "stride_time": stride_time, "stride_time_sd": float(strides.std(ddof=1) if len(strides) > 1 else 0.0),
+        "speed": float(speed), "stride_time": stride_time,
+        "stride_time_sd": float(strides.std(ddof=1) if len(strides) > 1 else 0.0),
         "n_cycles": len(cycles), "cycles": [list(c) for c in cycles], "rejected_cycles": [list(c) for c in rejected],
         "heel_strikes": {s: [float(t) for t in v] for s, v in hs.items()},
         "treadmill": bool(treadmill), "belt_speed": belt if treadmill else None, "pelvis_speed": pelvis_speed,
-        "mass": float(a.mass), "height": float(a.height), "leg_length": float(a.leg_length),
-        "mass_from_grf": grf_mass,
+        "mass": float(a.mass), "height": float(a.height), "leg_length": float(a.leg_length), "mass_from_grf": grf_mass,
         "dimensionless_speed": dimensionless_speed(speed, a.leg_length),
         "dimensionless_stride_time": dimensionless_stride_time(stride_time, a.leg_length),
         "subject": options.name or markers_file.stem, "model": desc.name, "preset": options.preset,
@@ -381,16 +349,38 @@ def _prepare_into(folder: Path, markers_file: Path, grf_file: Optional[Path], op
         "sources": {"markers": str(markers_file), "grf": str(grf_file) if grf_file else None,
                     "static": str(static_file) if static_file else None, "emg": str(emg_file) if emg_file else None},
     }
-    from gaitioc.data.storage import atomic_write_text, plain_values
-
     atomic_write_text(folder / "task.json", json.dumps(plain_values(task), indent=1) + "\n")
     return task
 
 
+def _walking_speed(markers: Markers, feet, cycles, options: PrepareOptions) -> tuple[float, bool, float, float]:
+    """(speed, treadmill?, belt speed (0 overground), pelvis speed) — see the module docstring."""
+    pelvis_labels = [m for m in markers.labels if m in PELVIS_MARKERS]
+    pelvis = (np.mean([markers[m][:, 0] for m in pelvis_labels], axis=0) if pelvis_labels
+              else np.nanmean(markers.xyz[:, :, 0], axis=1))
+    pelvis_speed = cyc.overground_speed(markers.time, pelvis, cycles)
+    treadmill = options.treadmill if options.treadmill is not None else abs(pelvis_speed) < TREADMILL_PELVIS_SPEED
+    belt = _belt_speed(markers, feet, options.threshold) if treadmill else 0.0
+    speed = options.speed if options.speed is not None else belt + pelvis_speed
+    if not 0.1 < speed < 4.0:
+        raise DataError(f"walking speed {speed:.2f} m/s is outside 0.1-4 m/s; check the lab frame and units "
+                        "(or give --speed)")
+    return float(speed), bool(treadmill), float(belt), float(pelvis_speed)
+
+
+def _mass_from_grf(feet, cycles, mass: float) -> float:
+    """Body mass (kg) the mean vertical GRF over whole cycles implies; refused when ``mass`` is far off."""
+    weight = [np.mean(np.interp(np.linspace(a, b, 500), feet.time, feet.force["r"][:, 1] + feet.force["l"][:, 1]))
+              for a, b in cycles]
+    grf_mass = float(np.mean(weight) / G)
+    if abs(grf_mass - mass) > MASS_TOLERANCE * mass:
+        raise DataError(f"--mass is {mass:g} kg but the vertical GRF averages {grf_mass:.1f} kg over the "
+                        "cycles; check the mass (kg, not lb) and the force units")
+    return grf_mass
+
+
 def _check_emg_map(options: PrepareOptions) -> None:
     """Every ``--emg-map`` target is a muscle of the preset (checked before the long steps)."""
-    from gaitioc.model import load_preset
-
     muscles = load_preset(options.preset).muscle_names
     for channel, muscle in options.emg_map.items():
         if muscle not in muscles:
@@ -400,30 +390,14 @@ def _check_emg_map(options: PrepareOptions) -> None:
 
 def _known_labels(preset: str) -> set[str]:
     """Marker labels the preset's default marker set knows (these must be seen, gaps short)."""
-    from gaitioc.model import load_preset
-    from gaitioc.model.markers import default_marker_set
-
     return set(default_marker_set(load_preset(preset)))
-
-
-def _read_emg(path: Path) -> EMG:
-    from gaitioc.data.tabular import read_emg
-
-    return read_emg(path)
 
 
 def _subject_model(options: PrepareOptions, static_file, frame, say):
     """The scaled description, its marker set, and the static calibration summary (or None)."""
-    from gaitioc.model import load_preset
-    from gaitioc.model.markers import default_marker_set
-    from gaitioc.model.pathfit import fit_paths
-
     base = load_preset(options.preset)
     refit = fit_paths if options.refit_paths else None
     if static_file is not None:
-        from gaitioc.data.frames import apply_frame
-        from gaitioc.data.static import calibrate
-
         static, _, _ = _read_markers(Path(static_file))
         static = apply_frame(static, frame)
         _check_marker_units(static)
@@ -432,8 +406,6 @@ def _subject_model(options: PrepareOptions, static_file, frame, say):
         return cal.description, cal.marker_set, cal.summary()
     if options.height is None:
         raise DataError("give --height (or a --static trial with a head marker) to scale the model")
-    from gaitioc.model.scaling import scale
-
     say("scaling the model to mass and height ...")
     desc = scale(base, mass=options.mass, height=options.height, leg_length=options.leg_length, refit_paths=refit)
     return desc, default_marker_set(desc), None
@@ -441,9 +413,6 @@ def _subject_model(options: PrepareOptions, static_file, frame, say):
 
 def _import_ik(path: Path, desc):
     """An OpenSim IK result (.mot, degrees honoured) as an IKResult on the model's coordinates."""
-    from gaitioc.data.ik import IKResult
-    from gaitioc.data.storage import read_table
-
     table = read_table(path).to_radians()
     names = desc.coordinate_names
     q = np.zeros((table.n_rows, len(names)))

@@ -71,11 +71,14 @@ def _pose(markers: Markers) -> dict[str, np.ndarray]:
     return out
 
 
+def _label(pose: dict[str, np.ndarray], key: str) -> Optional[str]:
+    """The first of a landmark's alternative names present in ``pose``."""
+    return next((name for name in LANDMARKS[key] if name in pose), None)
+
+
 def _find(pose: dict[str, np.ndarray], key: str) -> Optional[np.ndarray]:
-    for name in LANDMARKS[key]:
-        if name in pose:
-            return pose[name]
-    return None
+    label = _label(pose, key)
+    return None if label is None else pose[label]
 
 
 def _model_pose(desc: ModelDescription, ms: MarkerSet) -> dict[str, np.ndarray]:
@@ -90,18 +93,23 @@ def _model_pose(desc: ModelDescription, ms: MarkerSet) -> dict[str, np.ndarray]:
     return out
 
 
-def _hip_centre(desc: ModelDescription, pose: dict[str, np.ndarray], k_pelvis: float, side: str) -> Optional[np.ndarray]:
-    """Sagittal hip joint centre from the pelvis markers: the model's hip, placed by ASIS and sacrum."""
-    asis = [p for p in (_find(pose, "asis_r"), _find(pose, "asis_l")) if p is not None]
-    back = [p for p in (_find(pose, "sacrum"), _find(pose, "psis_r"), _find(pose, "psis_l")) if p is not None]
-    if not asis or not back:
+def _hip_centre(desc: ModelDescription, pose: dict[str, np.ndarray], model: dict[str, np.ndarray],
+                k_pelvis: float, side: str) -> Optional[np.ndarray]:
+    """Sagittal hip joint centre: the model's, placed by the pelvis markers (ASIS and sacrum/PSIS).
+
+    The measured ASIS → sacrum line gives the pelvis tilt relative to the same line of the model's
+    default markers; the model's hip offset from its ASIS, scaled by ``k_pelvis``, is rotated by it.
+    """
+    front = [lab for lab in (_label(pose, "asis_r"), _label(pose, "asis_l")) if lab in model]
+    back = [lab for lab in (_label(pose, "sacrum"), _label(pose, "psis_r"), _label(pose, "psis_l")) if lab in model]
+    if not front or not back:
         return None
-    front, rear = np.mean(asis, axis=0)[:2], np.mean(back, axis=0)[:2]
-    d = front - rear
-    tilt = float(np.arctan2(d[1], d[0]) - np.arctan2(0.0 - 0.02, 0.01 + 0.175))  # vs the default markers
-    hip = next(j for j in desc.joints if j.name == f"hip_{side}").location_in_parent
-    origin = front - np.array(rotate(tilt, (0.01 * k_pelvis, 0.0)), dtype=float)
-    return origin + np.array(rotate(tilt, (hip[0] * k_pelvis, hip[1] * k_pelvis)), dtype=float)
+    measured = [np.mean([pose[lab][:2] for lab in labels], axis=0) for labels in (front, back)]
+    default = [np.mean([model[lab][:2] for lab in labels], axis=0) for labels in (front, back)]
+    (dx, dy), (mx, my) = measured[0] - measured[1], default[0] - default[1]
+    tilt = float(np.arctan2(dy, dx) - np.arctan2(my, mx))
+    offset = (np.array(_model_hip(desc, side)) - default[0]) * k_pelvis
+    return measured[0] + np.array(rotate(tilt, offset), dtype=float)
 
 
 def _distance(a: Optional[np.ndarray], b: Optional[np.ndarray]) -> Optional[float]:
@@ -126,13 +134,13 @@ def segment_factors(desc: ModelDescription, pose: dict[str, np.ndarray], height_
                                   ("foot", ("heel", "toe"), ("R.Heel", "R.Toe.Tip"))):
         lengths = []
         for side in ("r", "l"):
-            pa = _hip_centre(desc, pose, k_pelvis, side) if a == "hip" else _find(pose, f"{a}_{side}")
+            pa = _hip_centre(desc, pose, model, k_pelvis, side) if a == "hip" else _find(pose, f"{a}_{side}")
             d = _distance(pa, _find(pose, f"{b}_{side}"))
             if d is not None:
                 lengths.append(d)
         if lengths:
             measured[seg] = float(np.mean(lengths))
-            ref_a = np.array([*_model_hip(desc), 0.0]) if ma == "hip" else model[ma]
+            ref_a = np.array([*_model_hip(desc, "r"), 0.0]) if ma == "hip" else model[ma]
             factors[seg] = measured[seg] / _distance(ref_a, model[mb])
     shoulders = [p for p in (_find(pose, "shoulder_r"), _find(pose, "shoulder_l")) if p is not None]
     asis = [p for p in (ra, la) if p is not None]
@@ -149,9 +157,10 @@ def segment_factors(desc: ModelDescription, pose: dict[str, np.ndarray], height_
     return out, measured
 
 
-def _model_hip(desc: ModelDescription) -> tuple[float, float]:
-    poses = body_poses(desc, {})
-    return float(poses["femur_r"][0]), float(poses["femur_r"][1])
+def _model_hip(desc: ModelDescription, side: str) -> tuple[float, float]:
+    """Sagittal hip joint centre of ``desc`` with every coordinate at zero."""
+    x, y, _ = body_poses(desc, {})[f"femur_{side}"]
+    return float(x), float(y)
 
 
 def calibrate(desc: ModelDescription, static: Markers, mass: float, height: Optional[float] = None,
