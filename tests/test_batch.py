@@ -218,6 +218,7 @@ nodes = 20
 
 [[subject.condition]]
 name = "v2"
+trc = "d/a.trc"
 coordinates = "d/b.sto"
 grf = "d/b.mot"
 stride_group = "longer"
@@ -264,6 +265,7 @@ TRIAL = '[[subject.trial]]\nname = "v1"\ntrc = "a.trc"\ngrf = "a.mot"\n'
     (SUBJECT + TRIAL + 'stride_group = "long"\n', "must be one of normal, longer"),
     (SUBJECT + TRIAL + 'reference = "."\n', "excludes trc, grf"),
     (SUBJECT + TRIAL.replace('grf = "a.mot"\n', ""), "missing 'grf'"),
+    (SUBJECT + TRIAL.replace('trc = "a.trc"', 'coordinates = "a.trc"'), "the markers are still needed"),
     (SUBJECT.replace('"S1"', '"S 1"') + TRIAL, "not a safe folder name"),
     (SUBJECT + TRIAL + "method = 'ioc'\n", "must be one of arioc, ga"),
     (SUBJECT + TRIAL + "workers = -1\n", "'workers' must be a non-negative integer"),

@@ -23,9 +23,13 @@ def _reference(params: dict, folder: Path) -> Path:
     if (ref / "task.json").is_file():
         return ref
     from gaitioc.data.prepare import PrepareOptions, prepare
+    from gaitioc.errors import GaitiocError
 
+    if not params.get("trc"):
+        raise GaitiocError("a trial needs its markers (trc) to be prepared — also with coordinates, which "
+                           "replace only our IK — or a prepared reference folder")
     options = PrepareOptions(mass=float(params["mass"]), height=params.get("height"),
-                             leg_length=params.get("leg_length"), preset=params.get("preset", "gait11dof18musc"),
+                             leg_length=params.get("leg_length"), preset=params.get("preset", PrepareOptions.preset),
                              speed=params.get("speed"), refit_paths=bool(params.get("refit_paths", True)),
                              name=f"{params.get('subject')}/{params.get('condition')}")
     prepare(ref, Path(params["trc"]), Path(params["grf"]) if params.get("grf") else None, options,

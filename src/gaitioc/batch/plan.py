@@ -20,8 +20,9 @@ Format (TOML; paths relative to the plan file's folder)::
 
     [[subject.trial]]               # or [[subject.condition]] (not both in one subject)
     name = "v1_normal"
-    trc = "S1/v1.trc"               # markers, or coordinates = "S1/v1_ik.mot" (joint angles)
-    grf = "S1/v1_grf.mot"           # required with trc / coordinates
+    trc = "S1/v1.trc"               # markers (.trc, .c3d, .csv)
+    # coordinates = "S1/v1_ik.mot"  # optional: OpenSim IK to use instead of ours
+    grf = "S1/v1_grf.mot"           # required with trc
     emg = "S1/v1_emg.sto"           # optional
     # reference = "S1/v1_ref"       # instead: a prepared reference folder (no trc/coordinates/grf/emg)
     speed = 1.2                     # m/s, optional
@@ -260,19 +261,17 @@ def _trial_params(trial: dict, where: _Where) -> dict:
     if "name" not in trial:
         raise GaitiocError(f"{where.label}: missing 'name'")
     values = _checked(trial, {**TRIAL_KEYS, **PARAMETERS}, where)
-    sources = [k for k in ("trc", "coordinates") if k in values]
     if "reference" in values:
         extra = [k for k in ("trc", "coordinates", "grf", "emg") if k in values]
         if extra:
             raise where.error("reference", f"excludes {', '.join(extra)} (a prepared reference folder "
                                            "holds the data already)")
-    elif not sources:
-        raise GaitiocError(f"{where.label}: no data: give trc or coordinates (with grf), or reference")
-    elif len(sources) > 1:
-        raise where.error("coordinates", "excludes trc (give one source of kinematics)")
+    elif "trc" not in values:
+        raise GaitiocError(f"{where.label}: no data: give trc (markers) with grf, or reference"
+                           + (" (coordinates only replace our IK: the markers are still needed)"
+                              if "coordinates" in values else ""))
     elif "grf" not in values:
-        raise GaitiocError(f"{where.label}: missing 'grf' (the ground reaction forces go with "
-                           f"{sources[0]})")
+        raise GaitiocError(f"{where.label}: missing 'grf' (the ground reaction forces go with trc)")
     values.setdefault("stride_group", "normal")
     return values
 
