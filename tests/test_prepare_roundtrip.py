@@ -265,3 +265,20 @@ def test_ioc_on_a_prepared_reference_folder_reports_against_the_measured_gait(pr
     before, after = report["measured_metrics"]["before"], report["measured_metrics"]["after"]
     assert before is not None and after["rmse"]["knee"] < 0.15  # the reference is this model's own gait
     assert (run / "report" / "gait_measured.png").is_file() and (run / "measured" / "emg.sto").is_file()
+
+
+def test_track_reads_a_reference_folder(prepared, recordings, tmp_path):
+    """gaitioc track --reference REF: speed, stride time and model from the folder; it tracks the gait."""
+    r = _cli("track", "--reference", prepared["overground"], "--out", tmp_path / "trk")
+    assert r.returncode == 0, r.stderr
+    summary = json.loads((tmp_path / "trk" / "summary.json").read_text())
+    task = json.loads((prepared["overground"] / "task.json").read_text())
+    assert summary["task"]["speed"] == pytest.approx(task["speed"])
+    assert summary["task"]["stride_time"] == pytest.approx(task["stride_time"])
+    from gaitioc.ocp.solution import Solution
+
+    sol = Solution.load(tmp_path / "trk")
+    truth = recordings["overground"][1]["cycle"]["coordinates"]["knee_angle_r"]
+    knee = np.interp(np.linspace(0, 50, 26), 100 * (sol.time - sol.time[0]) / (2 * sol.duration),
+                     sol.q[:, sol.coordinate_names.index("knee_angle_r")])
+    assert np.degrees(np.sqrt(np.mean((knee - np.asarray(truth)[:51:2]) ** 2))) < 3.0

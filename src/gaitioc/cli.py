@@ -153,9 +153,13 @@ def predict_cmd(speed: float = SpeedOpt, stride_time: float = StrideOpt, nodes: 
 
 @app.command("track")
 def track_cmd(reference: list[Path] = typer.Option(..., "--reference",
-                                                    help="Coordinates .sto/.mot, then a GRF .sto/.mot (repeat the option)."),
-              speed: float = SpeedOpt, stride_time: float = StrideOpt, nodes: int = NodesOpt,
-              scheme: str = SchemeOpt, weights: str = WeightsOpt, out: Path = OutOpt,
+                                                    help="A reference folder (gaitioc prepare), or a coordinates "
+                                                         ".sto/.mot then optionally a GRF .sto/.mot (repeat)."),
+              speed: Optional[float] = typer.Option(None, "--speed", help="Average walking speed (m/s); default "
+                                                    "from a reference folder's task.json."),
+              stride_time: Optional[float] = typer.Option(None, "--stride-time", help="Stride time (s); default "
+                                                          "from a reference folder, else 1.0."),
+              nodes: int = NodesOpt, scheme: str = SchemeOpt, weights: str = WeightsOpt, out: Path = OutOpt,
               preset: str = PresetOpt, description: Optional[Path] = DescOpt, mass: Optional[float] = MassOpt,
               height: Optional[float] = HeightOpt, leg_length: Optional[float] = LegOpt,
               full_cycle: bool = FullOpt) -> None:
@@ -164,16 +168,39 @@ def track_cmd(reference: list[Path] = typer.Option(..., "--reference",
     from gaitioc.ocp.solve import gait_model, track
     from gaitioc.ocp.terms import default_weights, parse_weights
 
+    speed, stride_time, description = _folder_defaults(reference, speed, stride_time, description,
+                                                       (mass, height, leg_length))
+    if len(reference) == 1 and reference[0].is_dir():
+        from gaitioc.ioc.setup import reference_files
+
+        reference = list(reference_files(reference))
     if len(reference) not in (1, 2):
-        raise GaitiocError("--reference takes a coordinates file and optionally a GRF file")
+        raise GaitiocError("--reference takes a reference folder, or a coordinates file and optionally a GRF file")
     for f in reference:
         if not f.is_file():
             raise GaitiocError(f"reference file not found: {f}")
+    if speed is None:
+        raise GaitiocError("--speed is required (or a reference folder with task.json)")
     ref = Reference.from_files(reference[0], reference[1] if len(reference) > 1 else None)
-    task = _task(speed, stride_time, nodes, scheme)
+    task = _task(speed, stride_time if stride_time is not None else 1.0, nodes, scheme)
     w = default_weights(**parse_weights(weights))
     model = gait_model(resolve_model(preset, description, mass, height, leg_length))
     _write_solution(track(model, task, w, ref), model, out, full_cycle)
+
+
+def _folder_defaults(reference: list[Path], speed: Optional[float], stride_time: Optional[float],
+                     description: Optional[Path], anthropometry: tuple) -> tuple:
+    """Speed, stride time and model description from a reference folder where the options leave them open."""
+    if not (len(reference) == 1 and reference[0].is_dir()):
+        return speed, stride_time, description
+    from gaitioc.data.reference_folder import read_task
+    from gaitioc.ioc.setup import reference_model
+
+    task = read_task(reference[0])
+    if description is None and all(v is None for v in anthropometry):
+        description = reference_model(reference)
+    return (task["speed"] if speed is None else speed, task["stride_time"] if stride_time is None else stride_time,
+            description)
 
 
 def _floats(text: str, what: str) -> list[float]:
@@ -262,7 +289,7 @@ def ioc_cmd(out: Path = OutOpt,
 
     from gaitioc.ioc import checkpoint as ck
     from gaitioc.ioc.arioc import ARIOCConfig, run_arioc
-    from gaitioc.ioc.setup import reference_files, reference_model, setup_from_reference
+    from gaitioc.ioc.setup import reference_files, setup_from_reference
 
     if method not in ("arioc", "ga"):
         raise GaitiocError(f"--method must be arioc or ga, got '{method}'")
@@ -276,14 +303,8 @@ def ioc_cmd(out: Path = OutOpt,
             raise GaitiocError("--reference is required (a reference folder, or a coordinates file and a GRF "
                                "file) unless --resume")
         folder = reference[0] if len(reference) == 1 and reference[0].is_dir() else None
-        if folder is not None:
-            from gaitioc.data.reference_folder import read_task
-
-            folder_task = read_task(folder)
-            speed = folder_task["speed"] if speed is None else speed
-            stride_time = folder_task["stride_time"] if stride_time is None else stride_time
-            if description is None and mass is None and height is None and leg_length is None:
-                description = reference_model(reference)
+        speed, stride_time, description = _folder_defaults(reference, speed, stride_time, description,
+                                                           (mass, height, leg_length))
         if speed is None or stride_time is None:
             raise GaitiocError("--speed and --stride-time are required")
         reference_files(reference)
