@@ -26,21 +26,11 @@ def _cli(*args):
 
 
 @pytest.fixture(scope="module")
-def desc(walk_model):
-    return walk_model
-
-
-@pytest.fixture(scope="module")
-def solution(walk_solution):
-    return walk_solution
-
-
-@pytest.fixture(scope="module")
-def recordings(solution, desc, tmp_path_factory):
+def recordings(walk_solution, walk_model, tmp_path_factory):
     out = {}
     for kind, frame in (("treadmill", ("y", "+x")), ("overground", ("z", "-y"))):
         folder = tmp_path_factory.mktemp(kind)
-        rec = synthesize_recording(solution, desc, kind=kind, strides=4, seed=3, lab_vertical=frame[0],
+        rec = synthesize_recording(walk_solution, walk_model, kind=kind, strides=4, seed=3, lab_vertical=frame[0],
                                    lab_forward=frame[1])
         out[kind] = (rec.write(folder), rec.truth)
     return out
@@ -222,8 +212,8 @@ def test_existing_output_is_not_overwritten_without_the_option(recordings, tmp_p
     assert (out / "keep.txt").read_text() == "mine"
 
 
-def test_prepare_reads_a_c3d_with_force_platforms(solution, desc, tmp_path):
-    rec = synthesize_recording(solution, desc, kind="overground", strides=3, seed=5)
+def test_prepare_reads_a_c3d_with_force_platforms(walk_solution, walk_model, tmp_path):
+    rec = synthesize_recording(walk_solution, walk_model, kind="overground", strides=3, seed=5)
     files = rec.write(tmp_path / "lab", fmt="c3d")
     ref = tmp_path / "ref"
     r = _cli("prepare", "--trc", files["markers"], "--static", files["static"], "--mass", 62.0,
