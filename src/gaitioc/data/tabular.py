@@ -26,7 +26,7 @@ import numpy as np
 from gaitioc.data.forces import check_cop_units
 from gaitioc.data.recording import EMG, Forces, ForceSet, Markers
 from gaitioc.data.storage import read_bytes
-from gaitioc.data.trc import unit_scale
+from gaitioc.data.trc import check_time_column, unit_scale
 from gaitioc.errors import DataError
 
 __all__ = ["read_markers_csv", "read_forces_csv", "read_emg_csv", "read_emg"]
@@ -104,14 +104,7 @@ class _Csv:
 
     def time(self) -> np.ndarray:
         name = next(h for h in self.header if h.lower() in _TIME_NAMES)
-        t = self.column(name)
-        steps = np.diff(t)
-        if np.any(steps <= 0):
-            i = int(np.argmax(steps <= 0)) + 1
-            raise DataError(f"{self.path}:{self.lines[i]}: time must increase strictly ({float(t[i - 1])!r} then {float(t[i])!r})")
-        if t.size < 2:
-            raise DataError(f"{self.path}: needs at least two data rows, has {t.size}")
-        return t
+        return check_time_column(self.path, self.column(name), self.lines)
 
     def data_columns(self) -> list[str]:
         return [h for h in self.header if h.lower() not in _TIME_NAMES | _FRAME_NAMES]

@@ -44,6 +44,18 @@ def unit_scale(units: str, where: str) -> float:
     return UNIT_SCALE[key]
 
 
+def check_time_column(path: Path, time: np.ndarray, line_numbers) -> np.ndarray:
+    """``time`` of a text table, at least two rows and strictly increasing (else a DataError naming the line)."""
+    steps = np.diff(time)
+    if np.any(steps <= 0):
+        j = int(np.argmax(steps <= 0)) + 1
+        raise DataError(f"{path}:{line_numbers[j]}: time must increase strictly "
+                        f"({float(time[j - 1])!r} then {float(time[j])!r})")
+    if time.size < 2:
+        raise DataError(f"{path}: needs at least two data rows, has {time.size}")
+    return time
+
+
 def _read_lines(path: Path) -> list[str]:
     raw = read_bytes(path)
     if b"\x00" in raw:
@@ -175,13 +187,7 @@ def read_trc(path: Union[str, Path]) -> Markers:
         raise DataError(f"{path}: header says NumFrames={n_frames} but the file has "
                         f"{len(rows)} data rows{hint}")
     array = np.array(rows, dtype=float)
-    time = array[:, 1]
-    steps = np.diff(time)
-    if np.any(steps <= 0):
-        j = int(np.argmax(steps <= 0)) + 1
-        raise DataError(f"{path}:{row_lines[j]}: time must increase strictly ({float(time[j - 1])!r} then {float(time[j])!r})")
-    if time.size < 2:
-        raise DataError(f"{path}: needs at least two data rows, has {time.size}")
+    time = check_time_column(path, array[:, 1], row_lines)
     xyz = array[:, 2:].reshape(len(rows), n_markers, 3) * scale
     return Markers(time=time, labels=labels, xyz=xyz, source=str(path))
 
