@@ -2,6 +2,7 @@
 
     python benchmarks/bench_predict.py                  # ours only: solve times and node scaling
     python benchmarks/bench_predict.py --moco --runs 3  # side by side with Moco (takes hours)
+    python benchmarks/bench_predict.py --runs 0 --no-scaling --warm   # warm re-solves only
 
 Both solve the half gait cycle of gait11dof18musc at 1.2 m/s, 1 s stride, with the goals Moco can
 express: effort (excitations cubed, divided by distance) + average speed + left/right symmetry
@@ -42,6 +43,10 @@ TRACK_TERMS = ("control", "track_kinematics")
 #: Moco at 50 intervals costs seconds per iteration here; a run that hits this cap is reported as
 #: not converged (its time is then a lower bound).
 MOCO_MAX_ITERATIONS = 500
+#: The eq. 4.1 weights of the scaling and warm re-solve runs (effort and passive at 1).
+EQ41_WEIGHTS = {"torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
+#: Weight changes of the warm re-solve runs: every tunable weight ×(1 ± 5 %), then one at a time.
+WARM_CHANGES = ([("all", 1.05), ("all", 0.95)] + [(n, 1.05) for n in EQ41_WEIGHTS])
 #: Moco's tracking problem: 10·Σ(q − q_ref)² [rad²] + 0.1·Σu². Ours tracks degrees with coefficient
 #: 0.01, so this weight gives the same tracking/effort ratio (0.01·w·(180/π)² = 10/0.1).
 TRACK_WEIGHT = 100.0 / (0.01 * (180.0 / np.pi) ** 2)
@@ -70,12 +75,56 @@ def _similarity(a_time, a_q, b_time, b_q):
     return rmse, r
 
 
+def warm_resolves(model, task, nodes=15) -> dict:
+    """Re-solves of an eq. 4.1 prediction after a 5 % weight change, from the previous optimum.
+
+    Three ways, each from the optimum at the eq. 4.1 weights: ``primal_dual`` (variables and
+    multipliers, ``GaitProblem.solve(warm_start=...)``), ``primal`` (variables only, as a Solution
+    guess: what AR-IOC's inner solves do), and ``tight`` (primal–dual at tolerance 1e-9: the
+    optimum the others are compared with: cost gap in %, joint-angle RMS in degrees).
+    """
+    from gaitioc.ocp.problem import Guess
+
+    mesh = Transcription(nodes)
+    problem = gait_problem(model, task, inner_terms(model), mesh)
+    base = problem.solve(EQ41_WEIGHTS, cold_start(model, task, mesh))
+    point = dict(problem.last_point)
+    rot = [i for i, c in enumerate(model.desc.coordinates) if c.kind == "rotational"]
+    rows = []
+    for which, factor in WARM_CHANGES:
+        weights = {k: v * factor if which in ("all", k) else v for k, v in EQ41_WEIGHTS.items()}
+        row = {"change": f"{which} x{factor}"}
+        sols = {}
+        for how in ("primal_dual", "primal", "tight"):
+            c0 = time.process_time()
+            if how == "primal":
+                sol = problem.solve(weights, Guess.from_solution(base))
+            else:
+                sol = problem.solve(weights, warm_start=point,
+                                    ipopt={"tol": 1e-9, "acceptable_iter": 0, "mu_init": 1e-4} if how == "tight" else None)
+            sols[how] = sol
+            row[how] = {"status": sol.status, "iterations": sol.iterations, "wall_s": round(sol.solve_time_s, 3),
+                        "cpu_s": round(time.process_time() - c0, 3), "objective": round(sol.objective, 6)}
+        for how in ("primal_dual", "primal"):
+            gap = (sols[how].objective - sols["tight"].objective) / sols["tight"].objective
+            rms = np.degrees(np.sqrt(np.mean((sols[how].q[:, rot] - sols["tight"].q[:, rot]) ** 2)))
+            row[how].update(cost_gap_pct=round(100 * float(gap), 3), rms_deg_to_tight=round(float(rms), 4))
+        rows.append(row)
+    summary = {how: {"median_wall_s": statistics.median(r[how]["wall_s"] for r in rows),
+                     "median_iterations": statistics.median(r[how]["iterations"] for r in rows),
+                     "all_succeeded": all(r[how]["status"] == "Solve_Succeeded" for r in rows)}
+               for how in ("primal_dual", "primal")}
+    return {"nodes": nodes, "base": {"status": base.status, "iterations": base.iterations,
+                                     "objective": round(base.objective, 6)},
+            "runs": rows, "summary": summary, "load_1min": _load()}
+
+
 def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=None,
-         moco_max_iterations=MOCO_MAX_ITERATIONS) -> dict:
+         moco_max_iterations=MOCO_MAX_ITERATIONS, warm=False) -> dict:
     desc = load_preset("gait11dof18musc")
     model = gait_model(desc)
     task, mesh = GaitTask(speed=SPEED, stride_time=STRIDE), Transcription(nodes)
-    guess = cold_start(model, task, mesh)
+    guess = cold_start(model, task, mesh) if runs > 0 or scaling else None
     joints = [n for n in model.coordinate_names if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))]
     out: dict = {"preset": desc.name, "speed": SPEED, "stride_time": STRIDE, "nodes": nodes, "runs": runs,
                  "moco_parallel": moco_parallel, "moco_max_iterations": moco_max_iterations}
@@ -127,8 +176,10 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
                                                                                    (pred if name == "predictive" else trk)])
                     o["ratio"] = o["moco_s"] / o["ours_s"]
 
+    if warm:
+        out["warm_resolve"] = warm_resolves(model, task)
     scaling_out = {}
-    weights = {"torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
+    weights = EQ41_WEIGHTS
     for n in scaling:
         row = {}
         for cont in (False, True) if n > CONTINUATION_NODES else (False,):
@@ -156,6 +207,7 @@ if __name__ == "__main__":
                     help="Moco's thread setting: default all hardware threads; 0 one thread, like ours")
     ap.add_argument("--moco-max-iterations", type=int, default=MOCO_MAX_ITERATIONS,
                     help="IPOPT iteration cap of Moco's solves (a capped run's time is a lower bound)")
+    ap.add_argument("--warm", action="store_true", help="also time warm re-solves of a 15-interval prediction")
     args = ap.parse_args()
     print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else tuple(args.scaling),
-                          args.moco_parallel, args.moco_max_iterations), indent=1))
+                          args.moco_parallel, args.moco_max_iterations, args.warm), indent=1))

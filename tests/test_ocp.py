@@ -286,3 +286,37 @@ def test_mesh_refinement_continuation_reaches_the_cold_optimum(model):
     rms = float(np.degrees(np.sqrt(np.mean((cont.q[:, rot] - cold.q[:, rot]) ** 2))))
     print(f"objectives continued {cont.objective:.6f} cold {cold.objective:.6f}; {cont.iterations} vs {cold.iterations} it")
     assert rms < 5.0, f"continued and cold optima differ by {rms:.2f}° RMS"
+
+
+def test_primal_dual_warm_start_reaches_the_tight_optimum_in_a_few_iterations(model, solution):
+    """A re-solve after a 5 % weight change from the previous optimum's variables *and* multipliers
+    (``warm_start=problem.last_point``) converges in a few iterations, to the optimum that a solve at
+    a 10⁻⁹ tolerance from the same point finds: within 1 % in cost and 0.1° RMS in the joint angles
+    (observed 4 iterations, 0.5 %, 0.02°; a primal-only re-solve takes ~70 iterations and ends 4 % off)."""
+    from gaitioc.ocp.problem import Guess
+    from gaitioc.ocp.solve import gait_problem, inner_terms
+
+    problem = gait_problem(model, TASK, inner_terms(model), Transcription())
+    first = problem.solve(WEIGHTS, Guess.from_solution(solution))
+    assert first.success, first.message
+    point = dict(problem.last_point)
+    changed = {k: (1.05 * v if k in ("torso", "com_acc", "slide", "stability") else v) for k, v in WEIGHTS.items()}
+    warm = problem.solve(changed, warm_start=point)
+    tight = problem.solve(changed, warm_start=point, ipopt={"tol": 1e-9, "acceptable_iter": 0, "mu_init": 1e-4})
+    assert warm.success and tight.success, (warm.message, tight.message)
+    assert warm.iterations <= 15, warm.iterations
+    assert abs(warm.objective - tight.objective) <= 0.01 * tight.objective, (warm.objective, tight.objective)
+    rot = [i for i, c in enumerate(model.desc.coordinates) if c.kind == "rotational"]
+    rms = float(np.degrees(np.sqrt(np.mean((warm.q[:, rot] - tight.q[:, rot]) ** 2))))
+    assert rms < 0.1, f"warm re-solve {rms:.3f}° RMS from the tight optimum"
+
+
+def test_a_warm_start_of_another_problem_is_a_one_line_error(model):
+    from gaitioc.errors import GaitiocError
+    from gaitioc.ocp.solve import gait_problem, inner_terms
+
+    problem = gait_problem(model, TASK, inner_terms(model), Transcription(10))
+    with pytest.raises(GaitiocError, match="warm start: 'x' must hold"):
+        problem.solve(WEIGHTS, warm_start={"x": np.zeros(3), "lam_x": np.zeros(3), "lam_g": np.zeros(3)})
+    with pytest.raises(GaitiocError, match="needs a guess or a warm start"):
+        problem.solve(WEIGHTS)

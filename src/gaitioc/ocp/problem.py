@@ -74,6 +74,12 @@ class PathConstraint:
 
 IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
                   "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone"}
+#: IPOPT options of a primal–dual warm start (:meth:`GaitProblem.solve` with ``warm_start``): start the
+#: barrier parameter near its final value and keep the given point and multipliers off their bounds
+#: by almost nothing, so that IPOPT continues from the previous optimum instead of re-centring it.
+WARM_START_IPOPT = {"warm_start_init_point": "yes", "mu_init": 1e-6, "warm_start_bound_push": 1e-9,
+                    "warm_start_bound_frac": 1e-9, "warm_start_slack_bound_push": 1e-9,
+                    "warm_start_slack_bound_frac": 1e-9, "warm_start_mult_bound_push": 1e-9}
 
 
 @dataclass
@@ -415,21 +421,36 @@ class GaitProblem:
         return np.concatenate([w, par.ravel(order="F")])
 
     # -- solving -------------------------------------------------------------------------------
-    def solve(self, weights: Mapping[str, float], guess: Guess, reference: Optional[Reference] = None,
-              ipopt: Optional[Mapping] = None) -> Solution:
-        """Solve from ``guess`` with ``weights`` (and a tracking ``reference``); never raises on failure."""
+    def solve(self, weights: Mapping[str, float], guess: Optional[Guess] = None, reference: Optional[Reference] = None,
+              ipopt: Optional[Mapping] = None, warm_start: Optional[Mapping[str, np.ndarray]] = None) -> Solution:
+        """Solve from ``guess`` with ``weights`` (and a tracking ``reference``); never raises on failure.
+
+        ``warm_start``: a primal–dual point of this problem (:attr:`last_point` after an earlier
+        solve) to start from instead of ``guess``, variables and multipliers both, with the IPOPT
+        options :data:`WARM_START_IPOPT` (``ipopt`` still overrides them): a re-solve after a small
+        change of the weights or the reference then takes a few iterations.
+        """
         if self.needs_reference and reference is None:
             raise GaitiocError("a tracking problem needs a reference")
+        if guess is None and warm_start is None:
+            raise GaitiocError("a solve needs a guess or a warm start")
+        start: dict = {}
+        if warm_start is not None:
+            start = self._warm_start_point(warm_start)
+            ipopt = WARM_START_IPOPT | dict(ipopt or {})
         solver = self._solver
         if ipopt:
             opts = dict(self._nlp_opts)
             opts["ipopt"] = dict(opts["ipopt"], **ipopt)
             solver = ca.nlpsol("gait", "ipopt", self._nlp, opts)
-        T0 = self.task.half_cycle_time or float(np.clip(guess.time[-1], *self.task.half_cycle_bounds))
-        x0 = self._pack(guess, T0)
+        if warm_start is not None:
+            T0 = self.task.half_cycle_time or float(start["x0"][-1])
+        else:
+            T0 = self.task.half_cycle_time or float(np.clip(guess.time[-1], *self.task.half_cycle_bounds))
+            start["x0"] = self._pack(guess, T0)
         p = self.parameters(weights, reference, T0)
         t0 = _time.perf_counter()
-        res = solver(x0=x0, p=p, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0)
+        res = solver(p=p, lbx=self.lbx, ubx=self.ubx, lbg=0.0, ubg=0.0, **start)
         wall = _time.perf_counter() - t0
         stats = solver.stats()
         signals.check_solve(stats.get("return_status", ""))
@@ -460,6 +481,17 @@ class GaitProblem:
             iterations=int(stats.get("iter_count", -1)), solve_time_s=wall, max_constraint_violation=viol,
             task=self.task.to_dict() | self.transcription.to_dict(), model_name=self.model.desc.name,
             message="" if success else f"IPOPT did not converge: {status}")
+
+    def _warm_start_point(self, point: Mapping[str, np.ndarray]) -> dict:
+        sizes = {"x": self.lbx.size, "lam_x": self.lbx.size, "lam_g": self.ng}
+        out = {}
+        for key, size in sizes.items():
+            value = np.asarray(point.get(key, ()), dtype=float).ravel()
+            if value.size != size or not np.all(np.isfinite(value)):
+                raise GaitiocError(f"warm start: '{key}' must hold {size} finite values of this problem "
+                                   f"(got {value.size}); pass this problem's last_point")
+            out[key + "0"] = value
+        return out
 
     # -- parametric sensitivity ------------------------------------------------------------------
     def weight_sensitivity(self, point: Mapping[str, np.ndarray], names: Sequence[str],
