@@ -18,7 +18,8 @@ The node scaling predicts with the eq. 4.1 weights at each N from the same guess
 15 → N mesh-refinement continuation (``predict(..., continuation=True)``; its ``total_s`` includes the
 15-interval solve), and reports status, iterations, objective, CasADi's per-function CPU times
 (``t_proc_s``: nlp_f, nlp_g, nlp_grad_f, nlp_jac_g, nlp_hess_l; the rest of a solve is IPOPT and
-MUMPS) and the load average at the end of the solve.
+MUMPS) and the load average at the end of the solve. ``--warm`` adds re-solves of a 15-interval
+prediction after 5 % weight changes (primal–dual warm start vs primal only, against a 10⁻⁹ solve).
 """
 from __future__ import annotations
 
@@ -183,12 +184,13 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
     for n in scaling:
         row = {}
         for cont in (False, True) if n > CONTINUATION_NODES else (False,):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             sol = predict(model, task, weights, guess=guess, transcription=Transcription(n), continuation=cont)
             stats = gait_problem(model, task, inner_terms(model), Transcription(n)).last_stats
             row["continuation" if cont else "cold"] = {
                 "status": sol.status, "iterations": sol.iterations, "objective": round(sol.objective, 6),
                 "solve_s": round(sol.solve_time_s, 3), "total_s": round(time.perf_counter() - t0, 3),
+                "cpu_s": round(time.process_time() - c0, 3),
                 "t_proc_s": {k[len("t_proc_"):]: round(v, 3) for k, v in stats.items() if k.startswith("t_proc_")},
                 "load_1min": _load()}
         scaling_out[str(n)] = row

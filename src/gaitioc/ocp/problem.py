@@ -72,8 +72,14 @@ class PathConstraint:
                 tuple(sorted((k, repr(v)) for k, v in vars(self).items() if not k.startswith("_"))))
 
 
+#: ``mumps_pivot_order`` 5: MUMPS orders the KKT matrix with METIS (nested dissection) instead of its
+#: automatic choice (AMF here). The KKT system of N mesh points is banded with a periodic coupling
+#: (symmetry); METIS keeps its factorisation near linear in N: 0.12 instead of 0.47 CPU s per
+#: iteration at 100 intervals, and 100 intervals converge (47 iterations) where they stalled at
+#: IPOPT's acceptable level (docs/benchmarks.md, issue 15).
 IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
-                  "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone"}
+                  "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone",
+                  "mumps_pivot_order": 5}
 #: IPOPT options of a primal–dual warm start (:meth:`GaitProblem.solve` with ``warm_start``): start the
 #: barrier parameter near its final value and keep the given point and multipliers off their bounds
 #: by almost nothing, so that IPOPT continues from the previous optimum instead of re-centring it.
