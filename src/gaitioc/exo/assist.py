@@ -15,6 +15,7 @@ through 20 N) of the mirrored full cycle.
 from __future__ import annotations
 
 import math
+import time
 from dataclasses import dataclass
 from typing import Mapping, Optional
 
@@ -94,22 +95,126 @@ def case_weights(weights: Mapping[str, float], model: GaitModel, omega_e: float 
     return w
 
 
+#: IPOPT options of a warm-started solve. IPOPT's default initial barrier parameter (μ0 = 0.1) first
+#: moves a converged guess far from it (the objective rises 100×), and at 50 intervals the active
+#: case then lands in another local optimum; μ0 = 1e-5 keeps it in the guess's basin.
+WARM_IPOPT = {"mu_init": 1e-5}
+#: Stride-time search: first step and tolerance (s).
+STRIDE_STEP, STRIDE_TOL = 0.05, 5e-3
+
+
+def rescaled(guess: Guess, half_cycle: float, i_tx: int) -> Guess:
+    """``guess`` stretched in time to a half cycle of ``half_cycle`` s at the same speed: the joint
+    trajectories keep their shape per % of the cycle; pelvis_tx (coordinate ``i_tx``) stretches with
+    the distance."""
+    k = half_cycle / float(guess.time[-1] - guess.time[0])
+    q, qd, qdd = guess.q.copy(), guess.qdot / k, guess.qddot / k ** 2
+    q[:, i_tx] = (guess.q[:, i_tx] - guess.q[0, i_tx]) * k + guess.q[0, i_tx]
+    qd[:, i_tx], qdd[:, i_tx] = guess.qdot[:, i_tx], guess.qddot[:, i_tx] / k
+    return Guess((guess.time - guess.time[0]) * k, q, qd, qdd, guess.activation, guess.excitation,
+                 guess.actuator_controls)
+
+
 def optimise(human: ModelDescription, exo: ExoDescription, case: str, weights: Mapping[str, float],
              task: Optional[GaitTask] = None, nodes: int = DEFAULT_NODES, guess: Optional[Solution] = None,
-             omega_e: float = OMEGA_E, ipopt: Optional[Mapping] = None, path_constraints=()) -> tuple[Solution, GaitModel]:
-    """Solve one case of Ch. 5.2; returns the half-cycle Solution and its model."""
+             omega_e: float = OMEGA_E, ipopt: Optional[Mapping] = None, path_constraints=(),
+             free_time: str = "search", log: Optional[list] = None) -> tuple[Solution, GaitModel]:
+    """Solve one case of Ch. 5.2; returns the half-cycle Solution and its model.
+
+    A task with a free final time is solved at a fixed stride time first — cold (the built-in cold
+    start on the 15-interval mesh, then this mesh from its optimum) or from ``guess`` — and then,
+    ``free_time="search"`` (default), by minimising the optimum over the stride time
+    (:func:`stride_search`: fixed-time solves, each from the nearest one solved), or,
+    ``free_time="nlp"``, as one NLP with the final time a variable. ``log`` (a list) receives one
+    record per solve: stride time, iterations, status, objective, wall and CPU seconds.
+    """
+    if free_time not in ("search", "nlp"):
+        raise GaitiocError(f"free_time must be 'search' or 'nlp', got '{free_time}'")
     desc = case_model(human, exo, case)
     model = gait_model(desc)
     task = task or assisted_task(human)
     w, terms, mesh = case_weights(weights, model, omega_e), case_terms(model), Transcription(nodes)
-    if guess is not None:
-        g = warm_start(model, guess)
-    else:  # cold: first at a fixed stride time (separable NLP, exact per-point Hessian), then free
-        fixed = GaitTask(**{**task.to_dict(), "stride_time": initial_stride_time(human, task.speed)})
-        g = warm_start(model, predict(model, fixed, w, terms=terms, transcription=mesh, ipopt=ipopt))
-    sol = predict(model, task, w, guess=g, terms=terms, transcription=mesh, ipopt=ipopt,
-                  path_constraints=path_constraints)
-    return sol, model
+    warm = dict(WARM_IPOPT) | dict(ipopt or {})
+    i_tx = model.coordinate_names.index("pelvis_tx")
+
+    def solve(t: GaitTask, start: Optional[Guess], opts) -> Solution:
+        c0, p0 = time.perf_counter(), time.process_time()
+        sol = predict(model, t, w, guess=start, terms=terms, transcription=mesh, ipopt=opts,
+                      path_constraints=path_constraints, continuation=start is None)
+        if log is not None:
+            log.append({"stride_time_s": None if t.stride_time is None else float(t.stride_time),
+                        "free_time_nlp": t.stride_time is None, "iterations": sol.iterations, "status": sol.status,
+                        "objective": sol.objective, "wall_s": time.perf_counter() - c0,
+                        "cpu_s": time.process_time() - p0})
+        return sol
+
+    def at_stride(stride: float, start: Optional[Solution], opts) -> Solution:
+        g = None if start is None else rescaled(warm_start(model, start), stride / 2, i_tx)
+        return solve(GaitTask(**{**task.to_dict(), "stride_time": stride}), g, opts)
+
+    if task.stride_time is not None:
+        return solve(task, None if guess is None else warm_start(model, guess), ipopt if guess is None else warm), model
+    lo, hi = 2 * task.half_cycle_bounds[0], 2 * task.half_cycle_bounds[1]
+    if guess is None:  # cold: the separable fixed-time NLP (exact per-point Hessian) from the cold start
+        first = at_stride(initial_stride_time(human, task.speed), None, ipopt)
+    else:
+        first = at_stride(float(np.clip(2 * guess.duration, lo, hi)), guess, warm)
+    if free_time == "nlp":
+        return solve(task, warm_start(model, first), warm), model
+    return stride_search(lambda stride, start: at_stride(stride, start, warm), first, (lo, hi)), model
+
+
+def stride_search(solve_at, first: Solution, bounds: tuple[float, float], step: float = STRIDE_STEP,
+                  tol: float = STRIDE_TOL) -> Solution:
+    """The free-final-time optimum as min over the stride time T of the fixed-time optimum J*(T).
+
+    ``solve_at(T, start)`` solves at stride time T from the Solution ``start``; each new T starts
+    from the converged solution nearest to it. The minimum is bracketed by steps from ``first``'s T
+    (doubling while J* falls), then refined by Brent's method to ``tol`` seconds; a minimum at a
+    bound of ``bounds`` (stride times, s) is returned there. Returns the best converged solution.
+    (Why not the final time as an NLP variable: in the active case at 50 intervals that NLP cycles
+    between nearby local optima for thousands of iterations; see docs/exo.md.)
+    """
+    from scipy.optimize import minimize_scalar
+
+    lo, hi = bounds
+    sols: dict[float, Solution] = {round(2 * first.duration, 9): first}
+
+    def f(T: float) -> float:
+        T = round(float(np.clip(T, lo, hi)), 9)
+        if T not in sols:
+            done = [s for s in sols if sols[s].success] or list(sols)
+            sols[T] = solve_at(T, sols[min(done, key=lambda s: abs(s - T))])
+        return sols[T].objective if sols[T].success else math.inf
+
+    def best() -> Solution:
+        ok = [s for s in sols.values() if s.success]
+        return min(ok, key=lambda s: s.objective) if ok else first
+
+    T0 = round(2 * first.duration, 9)
+    f0 = f(T0)
+    if not math.isfinite(f0):
+        return first
+    if f(T0 + step) < f0:
+        a, b, d = T0, T0 + step, step
+    elif f(T0 - step) < f0:
+        a, b, d = T0, T0 - step, -step
+    else:
+        a, b, c, d = T0 - step, T0, T0 + step, 0.0
+    while d:  # march downhill, doubling the step, until J* rises
+        d *= 2
+        c = float(np.clip(b + d, lo, hi))
+        if c == b:
+            return best()  # the minimum is at a bound
+        if f(c) >= f(b):
+            break
+        a, b = b, c
+    try:
+        x1, x3 = sorted((a, c))
+        minimize_scalar(f, bracket=(x1, b, x3), method="brent", options={"xtol": tol / b, "maxiter": 20})
+    except ValueError:  # J* equal at two bracket points: keep the best found
+        pass
+    return best()
 
 
 def initial_stride_time(human: ModelDescription, speed: float) -> float:
