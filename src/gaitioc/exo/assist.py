@@ -99,6 +99,8 @@ def case_weights(weights: Mapping[str, float], model: GaitModel, omega_e: float 
 #: moves a converged guess far from it (the objective rises 100×), and at 50 intervals the active
 #: case then lands in another local optimum; μ0 = 1e-5 keeps it in the guess's basin.
 WARM_IPOPT = {"mu_init": 1e-5}
+#: Iteration cap of the cold fixed-time solve; when it fails, the free-time NLP goes on from its last iterate.
+COLD_ITERATIONS = 500
 #: Stride-time search: first step and tolerance (s).
 STRIDE_STEP, STRIDE_TOL = 0.05, 5e-3
 
@@ -156,7 +158,9 @@ def optimise(human: ModelDescription, exo: ExoDescription, case: str, weights: M
         return solve(task, None if guess is None else warm_start(model, guess), ipopt if guess is None else warm), model
     lo, hi = 2 * task.half_cycle_bounds[0], 2 * task.half_cycle_bounds[1]
     if guess is None:  # cold: the separable fixed-time NLP (exact per-point Hessian) from the cold start
-        first = at_stride(initial_stride_time(human, task.speed), None, ipopt)
+        first = at_stride(initial_stride_time(human, task.speed), None, {"max_iter": COLD_ITERATIONS} | dict(ipopt or {}))
+        if not first.success:  # (the natural case at 10 intervals) the free-time NLP from its last iterate
+            first = solve(task, warm_start(model, first), ipopt)
     else:
         first = at_stride(float(np.clip(2 * guess.duration, lo, hi)), guess, warm)
     if free_time == "nlp":
