@@ -124,7 +124,8 @@ def optimise(human: ModelDescription, exo: ExoDescription, case: str, weights: M
     """Solve one case of Ch. 5.2; returns the half-cycle Solution and its model.
 
     A task with a free final time is solved at a fixed stride time first — cold (the built-in cold
-    start on the 15-interval mesh, then this mesh from its optimum) or from ``guess`` — and then,
+    start on the 15-interval mesh, then this mesh from its optimum; when that fails, the free-time
+    NLP from its last iterate) or from ``guess`` — and then,
     ``free_time="search"`` (default), by minimising the optimum over the stride time
     (:func:`stride_search`: fixed-time solves, each from the nearest one solved), or,
     ``free_time="nlp"``, as one NLP with the final time a variable. ``log`` (a list) receives one
