@@ -72,14 +72,24 @@ class PathConstraint:
                 tuple(sorted((k, repr(v)) for k, v in vars(self).items() if not k.startswith("_"))))
 
 
-#: ``mumps_pivot_order`` 5: MUMPS orders the KKT matrix with METIS (nested dissection) instead of its
-#: automatic choice (AMF here). The KKT system of N mesh points is banded with a periodic coupling
-#: (symmetry); METIS keeps its factorisation near linear in N: 0.12 instead of 0.47 CPU s per
-#: iteration at 100 intervals, and 100 intervals converge (47 iterations) where they stalled at
-#: IPOPT's acceptable level (docs/benchmarks.md, issue 15).
 IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
-                  "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone",
-                  "mumps_pivot_order": 5}
+                  "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone"}
+#: From this many mesh intervals on, MUMPS orders the KKT matrix with METIS (nested dissection,
+#: ``mumps_pivot_order`` 5) instead of its automatic choice (AMF here). The KKT system of a mesh is
+#: banded with a periodic coupling (symmetry); METIS keeps its factorisation near linear in N:
+#: 0.12 instead of 0.47 CPU s per iteration at 100 intervals, where the solve now converges in 47
+#: iterations instead of stalling at IPOPT's acceptable level (docs/benchmarks.md, issue 15). On
+#: coarser meshes the ordering saves nothing (15 and 25 intervals: same optimum, same time), and
+#: MUMPS's own choice keeps their results — the 15-interval IOC and the demo — as they were.
+METIS_MIN_NODES = 30
+
+
+def default_solver_options(transcription: Transcription) -> dict:
+    """:data:`IPOPT_DEFAULTS`, with the METIS ordering on meshes of :data:`METIS_MIN_NODES` or more."""
+    large = transcription.nodes >= METIS_MIN_NODES
+    return dict(IPOPT_DEFAULTS) | ({"mumps_pivot_order": 5} if large else {})
+
+
 #: IPOPT options of a primal–dual warm start (:meth:`GaitProblem.solve` with ``warm_start``): start the
 #: barrier parameter near its final value and keep the given point and multipliers off their bounds
 #: by almost nothing, so that IPOPT continues from the previous optimum instead of re-centring it.
@@ -111,7 +121,7 @@ class GaitProblem:
 
     ``terms``: term names (:data:`gaitioc.ocp.terms.TERMS`) or :class:`CostTerm` instances;
     ``transcription``: mesh and scheme; ``solver_options``: IPOPT options over
-    :data:`IPOPT_DEFAULTS` (as rockit's ``ocp.solver('ipopt', opts)``; :meth:`solver` changes them);
+    :func:`default_solver_options` (as rockit's ``ocp.solver('ipopt', opts)``; :meth:`solver` changes them);
     ``path_constraints``: :class:`PathConstraint` instances imposed at every point.
     """
 
@@ -133,7 +143,7 @@ class GaitProblem:
         self._param_sizes = [(t, n, k) for t in self.terms for n, k in t.parameters().items()]
         self.path_constraints = list(path_constraints)
         self._path_param_sizes = [(c, n, k) for c in self.path_constraints for n, k in c.parameters().items()]
-        self.solver_options = dict(IPOPT_DEFAULTS) | dict(solver_options or {})
+        self.solver_options = default_solver_options(transcription) | dict(solver_options or {})
         self.last_stats: dict = {}  # CasADi's timing and call counts of the latest solve
         self._build()
 
@@ -142,10 +152,10 @@ class GaitProblem:
         return any(t.needs_reference for t in self.terms)
 
     def solver(self, name: str, options: Optional[Mapping] = None) -> "GaitProblem":
-        """Set the NLP solver's options (only ``'ipopt'``), over :data:`IPOPT_DEFAULTS`."""
+        """Set the NLP solver's options (only ``'ipopt'``), over :func:`default_solver_options`."""
         if name != "ipopt":
             raise GaitiocError(f"unknown solver '{name}' (only 'ipopt')")
-        self.solver_options = dict(IPOPT_DEFAULTS) | dict(options or {})
+        self.solver_options = default_solver_options(self.transcription) | dict(options or {})
         self._nlp_opts["ipopt"] = dict(self.solver_options)
         self._solver = ca.nlpsol("gait", "ipopt", self._nlp, self._nlp_opts)
         return self
