@@ -23,6 +23,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import statistics
 import tempfile
 import time
@@ -31,6 +33,8 @@ from pathlib import Path
 import numpy as np
 
 from gaitioc.model import load_preset
+from gaitioc.ocp.evaluate import accelerations_from_dynamics, evaluate, pack
+from gaitioc.ocp.problem import Guess
 from gaitioc.ocp.reference import Reference
 from gaitioc.ocp.solve import CONTINUATION_NODES, cold_start, gait_model, gait_problem, inner_terms, predict
 from gaitioc.ocp.task import GaitTask, Transcription
@@ -145,6 +149,168 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
     return out
 
 
+# -- one cost for both optima, cross-warm-starts ---------------------------------------------------
+#: Moco's effort goal is 10·∫Σ_i u_i³ dt / d over the 18 muscles; ours is (10/18)·∫Σ_i u_i³ dt / d
+#: with weight 1 (d = v·T for both at a feasible point): Moco's value = n_muscles × ours.
+MOCO_EFFORT_WEIGHT = 10.0
+
+
+def _cpu_children() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _traj_from_moco(model, r) -> dict:
+    """A Moco result's arrays in our coordinate and muscle order."""
+    ci = [list(r["coordinates"]).index(n) for n in model.coordinate_names]
+    mi = [list(r["muscles"]).index(n) for n in model.muscle_names]
+    return {"time": np.asarray(r["time"], float), "q": np.asarray(r["q"], float)[:, ci],
+            "qdot": np.asarray(r["qdot"], float)[:, ci], "activation": np.asarray(r["activation"], float)[:, mi],
+            "excitation": np.asarray(r["excitation"], float)[:, mi]}
+
+
+def _guess(model, traj, qddot: str = "dynamics") -> Guess:
+    """A Guess from a foreign trajectory; q̈ solved from our dynamics or finite differences of q̇."""
+    if qddot == "dynamics":
+        qdd = accelerations_from_dynamics(model, traj["q"], traj["qdot"], traj["activation"])
+    else:
+        qdd = np.gradient(traj["qdot"], traj["time"], axis=0)
+    n = len(traj["time"])
+    return Guess(traj["time"] - traj["time"][0], traj["q"], traj["qdot"], qdd, traj["activation"],
+                 traj["excitation"], np.zeros((n, 0)))
+
+
+def _moco_effort(model, traj) -> float:
+    """Moco's effort goal (trapezoidal quadrature, divided by the pelvis displacement) from arrays."""
+    i_tx = model.coordinate_names.index("pelvis_tx")
+    d = traj["q"][-1, i_tx] - traj["q"][0, i_tx]
+    return float(MOCO_EFFORT_WEIGHT * np.trapezoid(np.sum(traj["excitation"] ** 3, axis=1), traj["time"]) / d)
+
+
+def _active_bounds(problem, x, tol=1e-6) -> dict[str, int]:
+    """How many variables lie at a bound, by kind (pelvis_tx's fixed start excluded)."""
+    P, nz, nq, nm = problem.n_points, problem.nz, problem.model.nq, problem.model.nm
+    at = (np.minimum(x - problem.lbx, problem.ubx - x) <= tol)[:nz * P].reshape(P, nz)
+    at[0, problem.i_tx] = False
+    kinds = {"q": slice(0, nq), "qdot": slice(nq, 2 * nq), "qddot": slice(2 * nq, 3 * nq),
+             "activation": slice(3 * nq, 3 * nq + nm), "excitation": slice(3 * nq + nm, 3 * nq + 2 * nm)}
+    return {k: int(at[:, sl].sum()) for k, sl in kinds.items()}
+
+
+def _summary(problem, weights, model, traj, sol=None) -> dict:
+    """A trajectory under our cost (q̈ from our dynamics, and from finite differences) and Moco's."""
+    out = {}
+    for how in ("dynamics", "finite_differences"):
+        g = Guess.from_solution(sol) if (sol is not None and how == "dynamics") else _guess(model, traj, how)
+        ev = evaluate(problem, weights, g)
+        ev["constraint_groups"] = {k: float(f"{v:.3g}") for k, v in ev["constraint_groups"].items()}
+        out["ours_cost_qddot_" + ("solution" if sol is not None and how == "dynamics" else how)] = ev
+    out["moco_cost_from_arrays"] = _moco_effort(model, traj)
+    out["active_bounds"] = _active_bounds(problem, pack(problem, Guess.from_solution(sol) if sol is not None
+                                                        else _guess(model, traj)))
+    return out
+
+
+def _sol_traj(sol) -> dict:
+    return {"time": sol.time, "q": sol.q, "qdot": sol.qdot, "activation": sol.activation, "excitation": sol.excitation}
+
+
+def _similarity_all(model, a, b) -> dict:
+    joints = [i for i, n in enumerate(model.coordinate_names) if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))]
+    rmse, r = _similarity(a["time"], a["q"][:, joints], b["time"], b["q"][:, joints])
+    return {"rmse_deg": round(rmse, 3), "pearson_r": round(r, 4),
+            "excitation_rmse": round(float(np.sqrt(np.mean((a["excitation"] - b["excitation"]) ** 2))), 4)}
+
+
+def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, timeout, save: Path | None) -> dict:
+    """One Moco prediction (or the one saved at ``save``); returns its result with our-order arrays."""
+    from gaitioc.opensim_backend import client
+
+    if save is not None and save.exists():
+        data = json.loads(save.read_text())
+        return data | {"reused_from": str(save)}
+    cpu0, t0 = _cpu_children(), time.perf_counter()
+    r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=MOCO_EFFORT_WEIGHT,
+                            guess_states_sto=str(guess_sto), transcription="trapezoidal",
+                            coordinates=model.coordinate_names, max_iterations=max_iterations, parallel=parallel,
+                            timeout=timeout)
+    traj = _traj_from_moco(model, r)
+    data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
+                              "objective_terms")}
+    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
+             "trajectory": {k: np.asarray(v).tolist() for k, v in traj.items()}}
+    if save is not None:
+        save.parent.mkdir(parents=True, exist_ok=True)
+        tmp_path = save.with_suffix(".part")
+        tmp_path.write_text(json.dumps(data))
+        os.replace(tmp_path, save)
+    return data
+
+
+def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
+            moco_max_iterations=1000, moco_timeout=3600.0) -> dict:
+    """Both optima under one cost, and each solver started from the other's optimum (see docs/benchmarks.md)."""
+    from gaitioc.opensim_backend import client
+
+    desc = load_preset("gait11dof18musc")
+    model = gait_model(desc)
+    task, mesh = GaitTask(speed=SPEED, stride_time=STRIDE), Transcription(nodes)
+    weights = {"effort": 1.0}
+    problem = gait_problem(model, task, EFFORT_ONLY, mesh)
+    cold = cold_start(model, task, mesh)
+    out: dict = {"preset": desc.name, "nodes": nodes, "transcription": "trapezoidal", "weights": weights,
+                 "moco_effort_weight": MOCO_EFFORT_WEIGHT, "moco_max_iterations": moco_max_iterations,
+                 "moco_parallel": moco_parallel, "expected_moco_over_ours": model.nm}
+
+    def ours_from(guess, label):
+        c0 = time.process_time()
+        sol = problem.solve(weights, guess)
+        res = {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective,
+               "solve_s": round(sol.solve_time_s, 3), "cpu_s": round(time.process_time() - c0, 3), "load_1min": _load()}
+        out.setdefault("ours", {})[label] = res
+        return sol
+
+    ours = ours_from(cold, "from_cold_start")
+    ours_traj = _sol_traj(ours)
+    out["ours"]["from_cold_start"] |= _summary(problem, weights, model, ours_traj, ours)
+    out["self_check"] = {"sol_objective": ours.objective,
+                         "evaluated": out["ours"]["from_cold_start"]["ours_cost_qddot_solution"]["objective"]}
+    out["self_check"]["rel_diff"] = abs(out["self_check"]["evaluated"] / ours.objective - 1)
+
+    cold_traj = {"time": cold.time, "q": cold.q, "qdot": cold.qdot, "activation": cold.activation,
+                 "excitation": cold.excitation}
+    moco: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        osim = Path(tmp) / "model.osim"
+        client.export_osim(desc, osim)
+        for start in moco_starts:
+            src = ours_traj if start == "ours" else cold_traj
+            sto = Path(tmp) / f"guess_{start}.sto"
+            client.moco_guess_from_arrays(str(osim), str(sto), src["time"], model.coordinate_names, src["q"], src["qdot"],
+                                          model.muscle_names, src["activation"], excitation=src["excitation"])
+            save = None if moco_dir is None else Path(moco_dir) / f"moco_from_{start}_{nodes}.json"
+            try:
+                r = _moco_solve(model, osim, sto, tmp, nodes, moco_max_iterations, moco_parallel, moco_timeout, save)
+            except Exception as exc:  # a timeout: report it and go on with what there is
+                moco[f"from_{start}"] = {"error": str(exc)}
+                continue
+            traj = {k: np.asarray(v) for k, v in r.pop("trajectory").items()}
+            r["guess_has_excitations"] = True
+            r |= _summary(problem, weights, model, traj)
+            r["moco_over_ours"] = r["objective"] / r["ours_cost_qddot_dynamics"]["objective"]
+            r["vs_ours_optimum"] = _similarity_all(model, traj, ours_traj)
+            r["vs_its_guess"] = _similarity_all(model, traj, src)
+            moco[f"from_{start}"] = r
+            # our solver from Moco's optimum
+            sol = ours_from(_guess(model, traj), f"from_moco_{start}")
+            out["ours"][f"from_moco_{start}"]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+            out["ours"][f"from_moco_{start}"]["vs_its_guess"] = _similarity_all(model, _sol_traj(sol), traj)
+    out["moco"] = moco
+    out["ours"]["from_cold_start"]["moco_cost_over_ours"] = (out["ours"]["from_cold_start"]["moco_cost_from_arrays"]
+                                                             / ours.objective)
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--nodes", type=int, default=50)
@@ -156,6 +322,17 @@ if __name__ == "__main__":
                     help="Moco's thread setting: default all hardware threads; 0 one thread, like ours")
     ap.add_argument("--moco-max-iterations", type=int, default=MOCO_MAX_ITERATIONS,
                     help="IPOPT iteration cap of Moco's solves (a capped run's time is a lower bound)")
+    ap.add_argument("--compare", action="store_true",
+                    help="only the one-cost comparison with Moco and the cross-warm-starts (see docs/benchmarks.md)")
+    ap.add_argument("--moco-dir", type=Path, default=None,
+                    help="--compare: save each Moco solution here as JSON, and reuse one already saved")
+    ap.add_argument("--moco-starts", nargs="+", default=["ours", "cold"], choices=["ours", "cold"],
+                    help="--compare: Moco's guesses (our optimum, our cold start), solved in this order")
+    ap.add_argument("--moco-timeout", type=float, default=3600.0, help="--compare: seconds per Moco solve")
     args = ap.parse_args()
+    if args.compare:
+        print(json.dumps(compare(args.nodes, args.moco_dir, tuple(args.moco_starts), args.moco_parallel,
+                                 args.moco_max_iterations, args.moco_timeout), indent=1))
+        raise SystemExit(0)
     print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else tuple(args.scaling),
                           args.moco_parallel, args.moco_max_iterations), indent=1))

@@ -75,6 +75,9 @@ def test_moco_guess_from_arrays(tmp_path):
     ref = walking_reference(desc.coordinate_names, n=11)
     out = client.moco_guess_from_arrays(osim_path, tmp_path / "guess.sto", ref["time"],
                                         ref["coordinates"], ref["q"], muscles=desc.muscle_names,
-                                        activation=np.full((11, len(desc.muscles)), 0.05))
+                                        activation=np.full((11, len(desc.muscles)), 0.05),
+                                        excitation=np.full((11, len(desc.muscles)), 0.25))
     text = out.read_text()
     assert "/jointset/knee_r/knee_angle_r/value" in text and "/forceset/vasti_l/activation" in text
+    header = next(line for line in text.splitlines() if line.startswith("time"))
+    assert "/forceset/vasti_l" in header.split("\t")  # the muscle's control, read by Moco's guess

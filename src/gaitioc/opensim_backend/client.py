@@ -225,15 +225,16 @@ def moco_track(osim: str | Path, speed: float, half_stride_time: float, nodes: i
 
 
 def moco_guess_from_arrays(osim: str | Path, path: str | Path, time, coordinates: Sequence[str], q,
-                           qdot=None, muscles: Sequence[str] = (), activation=None,
+                           qdot=None, muscles: Sequence[str] = (), activation=None, excitation=None,
                            timeout: float = DEFAULT_TIMEOUT) -> Path:
-    """Write a Moco states .sto (coordinate values/speeds, muscle activations) from arrays;
-    ``qdot`` defaults to finite differences of ``q``. Returns the path."""
+    """Write a Moco states .sto (coordinate values/speeds, muscle activations, and with ``excitation``
+    the muscle controls) from arrays; ``qdot`` defaults to finite differences of ``q``. Returns the path."""
     out = call("moco_guess_from_arrays", timeout=timeout, osim=str(Path(osim).resolve()),
                path=str(Path(path).resolve()), time=np.asarray(time, dtype=float),
                coordinates=list(coordinates), q=np.asarray(q, dtype=float),
                qdot=None if qdot is None else np.asarray(qdot, dtype=float), muscles=list(muscles),
-               activation=None if activation is None else np.asarray(activation, dtype=float))
+               activation=None if activation is None else np.asarray(activation, dtype=float),
+               excitation=None if excitation is None else np.asarray(excitation, dtype=float))
     return Path(out["path"])
 
 

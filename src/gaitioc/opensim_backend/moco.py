@@ -228,8 +228,9 @@ def _reference_table(info: _Info, reference) -> osim.TimeSeriesTable:
 
 
 def write_states_sto(osim_path: str, path: str, time_, coordinates, q, qdot=None,
-                     muscles=(), activation=None) -> dict:
-    """Write a states .sto (``<coordinate path>/value|speed``, ``<muscle path>/activation``)."""
+                     muscles=(), activation=None, excitation=None) -> dict:
+    """Write a states .sto (``<coordinate path>/value|speed``, ``<muscle path>/activation``); with
+    ``excitation`` (n, nm) also the muscles' controls (columns ``<muscle path>``, read by the guess)."""
     model = osim.Model(str(osim_path))
     info = _Info(model)
     t = np.asarray(time_, dtype=float).ravel()
@@ -250,6 +251,10 @@ def write_states_sto(osim_path: str, path: str, time_, coordinates, q, qdot=None
             if m not in info.muscle_path:
                 raise ValueError(f"model has no muscle '{m}'")
             cols[info.muscle_path[m] + "/activation"] = activation[:, j]
+    if excitation is not None:
+        excitation = np.asarray(excitation, dtype=float).reshape(n, len(muscles))
+        for j, m in enumerate(muscles):
+            cols[info.muscle_path[m]] = excitation[:, j]
     labels = list(cols)
     table = osim.TimeSeriesTable()
     table.setColumnLabels(labels)
@@ -303,6 +308,10 @@ def _result(solution: osim.MocoSolution, wall: float, info: _Info, coordinates, 
         solver_s = float(solution.getSolverDuration())
     except Exception:  # older Moco
         solver_s = float("nan")
+    try:
+        terms = {str(n): float(solution.getObjectiveTerm(n)) for n in solution.getObjectiveTermNames()}
+    except Exception:  # older Moco
+        terms = {}
     return {
         "wall_s": float(wall),
         "solver_duration_s": solver_s,
@@ -310,6 +319,7 @@ def _result(solution: osim.MocoSolution, wall: float, info: _Info, coordinates, 
         "success": success,
         "status": status,
         "objective": float(solution.getObjective()),
+        "objective_terms": terms,
         "states_sto": str(out_sto),
         "time": t,
         "coordinates": names,

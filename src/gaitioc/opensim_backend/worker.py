@@ -17,7 +17,7 @@ Tasks (see :mod:`gaitioc.opensim_backend.client` for the calling side):
                   symmetry, guess_states_sto, max_iterations, tolerance, ...} -> solution dict
 ``moco_track``   {osim, speed, half_stride_time, nodes, out_dir, reference, tracking_weight,
                   effort_weight, ...} -> solution dict (see :mod:`.moco`)
-``moco_guess_from_arrays`` {osim, path, time, coordinates, q, qdot, muscles, activation}
+``moco_guess_from_arrays`` {osim, path, time, coordinates, q, qdot, muscles, activation, excitation}
                   -> {"path", "columns"} (a states .sto usable as a Moco guess)
 ``actuator_forces`` {osim, coordinates, actuators, q, qdot, actuation} -> {"generalized_force" (n, n_act, nq)}
 ``metabolics``   {osim, coordinates, muscles, q, qdot, activation, excitation, muscle_masses,
@@ -346,10 +346,10 @@ def task_moco_track(osim_path, **kwargs):
 
 
 def task_moco_guess_from_arrays(osim_path, path, time, coordinates, q, qdot=None, muscles=(),
-                                activation=None):
+                                activation=None, excitation=None):
     from gaitioc.opensim_backend import moco
 
-    return moco.write_states_sto(osim_path, path, time, coordinates, q, qdot, muscles, activation)
+    return moco.write_states_sto(osim_path, path, time, coordinates, q, qdot, muscles, activation, excitation)
 
 
 def task_load_states(osim_path, states):
