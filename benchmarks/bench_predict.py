@@ -222,7 +222,8 @@ def _similarity_all(model, a, b) -> dict:
             "excitation_rmse": round(float(np.sqrt(np.mean((a["excitation"] - b["excitation"]) ** 2))), 4)}
 
 
-def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, timeout, save: Path | None) -> dict:
+def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, timeout, save: Path | None,
+                verbosity=0) -> dict:
     """One Moco prediction (or the one saved at ``save``); returns its result with our-order arrays."""
     from gaitioc.opensim_backend import client
 
@@ -233,7 +234,7 @@ def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, ti
     r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=MOCO_EFFORT_WEIGHT,
                             guess_states_sto=str(guess_sto), transcription="trapezoidal",
                             coordinates=model.coordinate_names, max_iterations=max_iterations, parallel=parallel,
-                            timeout=timeout)
+                            timeout=timeout, verbosity=verbosity)
     traj = _traj_from_moco(model, r)
     data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
                               "objective_terms")}
@@ -248,7 +249,7 @@ def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, ti
 
 
 def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
-            moco_max_iterations=1000, moco_timeout=3600.0) -> dict:
+            moco_max_iterations=1000, moco_timeout=3600.0, ours_controls=True, moco_verbosity=0) -> dict:
     """Both optima under one cost, and each solver started from the other's optimum (see docs/benchmarks.md)."""
     from gaitioc.opensim_backend import client
 
@@ -262,11 +263,14 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
                  "moco_effort_weight": MOCO_EFFORT_WEIGHT, "moco_max_iterations": moco_max_iterations,
                  "moco_parallel": moco_parallel, "expected_moco_over_ours": model.nm}
 
-    def ours_from(guess, label):
+    def ours_from(guess, label, ipopt=None):
         c0 = time.process_time()
-        sol = problem.solve(weights, guess)
+        sol = problem.solve(weights, guess, ipopt=ipopt)
         res = {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective,
+               "max_constraint_violation": sol.max_constraint_violation,
                "solve_s": round(sol.solve_time_s, 3), "cpu_s": round(time.process_time() - c0, 3), "load_1min": _load()}
+        if ipopt:
+            res["ipopt"] = dict(ipopt)
         out.setdefault("ours", {})[label] = res
         return sol
 
@@ -276,6 +280,27 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
     out["self_check"] = {"sol_objective": ours.objective,
                          "evaluated": out["ours"]["from_cold_start"]["ours_cost_qddot_solution"]["objective"]}
     out["self_check"]["rel_diff"] = abs(out["self_check"]["evaluated"] / ours.objective - 1)
+
+    if ours_controls:
+        # what IPOPT does from an optimum without its multipliers, with exact and with Moco's L-BFGS Hessian
+        lbfgs = {"hessian_approximation": "limited-memory", "max_iter": moco_max_iterations}
+        sols = {}
+        for label, g, ipopt in (("from_own_optimum", lambda: Guess.from_solution(ours), None),
+                                ("lbfgs_from_own_optimum", lambda: Guess.from_solution(ours), lbfgs),
+                                ("lbfgs_from_cold_start", lambda: cold, lbfgs),
+                                ("from_lbfgs_optimum", lambda: Guess.from_solution(sols["lbfgs_from_cold_start"]), None),
+                                ("tol_1e-7_from_cold_start", lambda: cold, {"tol": 1e-7, "max_iter": 1000}),
+                                ("tol_1e-7_from_own_optimum", lambda: Guess.from_solution(ours),
+                                 {"tol": 1e-7, "max_iter": 1000})):
+            sols[label] = sol = ours_from(g(), label, ipopt)
+            out["ours"][label]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+            lb = sols.get("lbfgs_from_cold_start")
+            out["ours"][label]["vs_lbfgs_optimum"] = None if lb is None else _similarity_all(model, _sol_traj(sol),
+                                                                                              _sol_traj(lb))
+        if moco_dir is not None:  # the L-BFGS optimum, for a Moco warm start from it
+            Path(moco_dir).mkdir(parents=True, exist_ok=True)
+            (Path(moco_dir) / f"ours_lbfgs_{nodes}.json").write_text(json.dumps(
+                {k: np.asarray(v).tolist() for k, v in _sol_traj(sols["lbfgs_from_cold_start"]).items()}))
 
     cold_traj = {"time": cold.time, "q": cold.q, "qdot": cold.qdot, "activation": cold.activation,
                  "excitation": cold.excitation}
@@ -290,7 +315,8 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
                                           model.muscle_names, src["activation"], excitation=src["excitation"])
             save = None if moco_dir is None else Path(moco_dir) / f"moco_from_{start}_{nodes}.json"
             try:
-                r = _moco_solve(model, osim, sto, tmp, nodes, moco_max_iterations, moco_parallel, moco_timeout, save)
+                r = _moco_solve(model, osim, sto, tmp, nodes, moco_max_iterations, moco_parallel, moco_timeout, save,
+                                moco_verbosity)
             except Exception as exc:  # a timeout: report it and go on with what there is
                 moco[f"from_{start}"] = {"error": str(exc)}
                 continue
@@ -326,13 +352,18 @@ if __name__ == "__main__":
                     help="only the one-cost comparison with Moco and the cross-warm-starts (see docs/benchmarks.md)")
     ap.add_argument("--moco-dir", type=Path, default=None,
                     help="--compare: save each Moco solution here as JSON, and reuse one already saved")
-    ap.add_argument("--moco-starts", nargs="+", default=["ours", "cold"], choices=["ours", "cold"],
+    ap.add_argument("--moco-starts", nargs="*", default=["ours", "cold"], choices=["ours", "cold"],
                     help="--compare: Moco's guesses (our optimum, our cold start), solved in this order")
+    ap.add_argument("--no-ours-controls", action="store_true",
+                    help="--compare: skip our re-solves from our own optimum and with the L-BFGS Hessian")
+    ap.add_argument("--moco-verbosity", type=int, default=0,
+                    help="--compare: Moco's verbosity; > 0 also drops its stop file (delete it to end a solve early)")
     ap.add_argument("--moco-timeout", type=float, default=3600.0, help="--compare: seconds per Moco solve")
     args = ap.parse_args()
     if args.compare:
         print(json.dumps(compare(args.nodes, args.moco_dir, tuple(args.moco_starts), args.moco_parallel,
-                                 args.moco_max_iterations, args.moco_timeout), indent=1))
+                                 args.moco_max_iterations, args.moco_timeout, not args.no_ours_controls,
+                                 args.moco_verbosity), indent=1))
         raise SystemExit(0)
     print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else tuple(args.scaling),
                           args.moco_parallel, args.moco_max_iterations), indent=1))
