@@ -153,6 +153,10 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
 #: Moco's effort goal is 10·∫Σ_i u_i³ dt / d over the 18 muscles; ours is (10/18)·∫Σ_i u_i³ dt / d
 #: with weight 1 (d = v·T for both at a feasible point): Moco's value = n_muscles × ours.
 MOCO_EFFORT_WEIGHT = 10.0
+#: Our re-solves run by ``compare`` beside the cold-start one (labels of its ``controls``).
+OURS_CONTROLS = ("from_own_optimum", "lbfgs_from_own_optimum", "lbfgs_from_cold_start", "from_lbfgs_optimum",
+                 "tol_1e-7_from_cold_start", "tol_1e-7_from_own_optimum", "moco_scale_from_cold_start",
+                 "moco_scale_from_own_optimum", "moco_scale_lbfgs_from_cold_start")
 
 
 def _cpu_children() -> float:
@@ -249,7 +253,7 @@ def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, ti
 
 
 def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
-            moco_max_iterations=1000, moco_timeout=3600.0, ours_controls=True, moco_verbosity=0) -> dict:
+            moco_max_iterations=1000, moco_timeout=3600.0, ours_controls=OURS_CONTROLS, moco_verbosity=0) -> dict:
     """Both optima under one cost, and each solver started from the other's optimum (see docs/benchmarks.md)."""
     from gaitioc.opensim_backend import client
 
@@ -263,14 +267,16 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
                  "moco_effort_weight": MOCO_EFFORT_WEIGHT, "moco_max_iterations": moco_max_iterations,
                  "moco_parallel": moco_parallel, "expected_moco_over_ours": model.nm}
 
-    def ours_from(guess, label, ipopt=None):
+    def ours_from(guess, label, ipopt=None, scale=1.0):
         c0 = time.process_time()
-        sol = problem.solve(weights, guess, ipopt=ipopt)
-        res = {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective,
+        sol = problem.solve({"effort": scale}, guess, ipopt=ipopt)
+        res = {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective / scale,
                "max_constraint_violation": sol.max_constraint_violation,
                "solve_s": round(sol.solve_time_s, 3), "cpu_s": round(time.process_time() - c0, 3), "load_1min": _load()}
         if ipopt:
             res["ipopt"] = dict(ipopt)
+        if scale != 1.0:
+            res["effort_weight"] = scale  # objective above: divided by it (our weight-1 scale)
         out.setdefault("ours", {})[label] = res
         return sol
 
@@ -281,26 +287,27 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
                          "evaluated": out["ours"]["from_cold_start"]["ours_cost_qddot_solution"]["objective"]}
     out["self_check"]["rel_diff"] = abs(out["self_check"]["evaluated"] / ours.objective - 1)
 
-    if ours_controls:
-        # what IPOPT does from an optimum without its multipliers, with exact and with Moco's L-BFGS Hessian
-        lbfgs = {"hessian_approximation": "limited-memory", "max_iter": moco_max_iterations}
-        sols = {}
-        for label, g, ipopt in (("from_own_optimum", lambda: Guess.from_solution(ours), None),
-                                ("lbfgs_from_own_optimum", lambda: Guess.from_solution(ours), lbfgs),
-                                ("lbfgs_from_cold_start", lambda: cold, lbfgs),
-                                ("from_lbfgs_optimum", lambda: Guess.from_solution(sols["lbfgs_from_cold_start"]), None),
-                                ("tol_1e-7_from_cold_start", lambda: cold, {"tol": 1e-7, "max_iter": 1000}),
-                                ("tol_1e-7_from_own_optimum", lambda: Guess.from_solution(ours),
-                                 {"tol": 1e-7, "max_iter": 1000})):
-            sols[label] = sol = ours_from(g(), label, ipopt)
-            out["ours"][label]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
-            lb = sols.get("lbfgs_from_cold_start")
-            out["ours"][label]["vs_lbfgs_optimum"] = None if lb is None else _similarity_all(model, _sol_traj(sol),
-                                                                                              _sol_traj(lb))
-        if moco_dir is not None:  # the L-BFGS optimum, for a Moco warm start from it
-            Path(moco_dir).mkdir(parents=True, exist_ok=True)
-            (Path(moco_dir) / f"ours_lbfgs_{nodes}.json").write_text(json.dumps(
-                {k: np.asarray(v).tolist() for k, v in _sol_traj(sols["lbfgs_from_cold_start"]).items()}))
+    # what IPOPT does from an optimum without its multipliers, with the exact and with Moco's L-BFGS
+    # Hessian, with a tighter tolerance, and with Moco's objective scale (effort weight n_muscles)
+    lbfgs = {"hessian_approximation": "limited-memory", "max_iter": moco_max_iterations}
+    tight = {"tol": 1e-7, "max_iter": 1000}
+    sols = {}
+    controls = {"from_own_optimum": (lambda: Guess.from_solution(ours), None, 1.0),
+                "lbfgs_from_own_optimum": (lambda: Guess.from_solution(ours), lbfgs, 1.0),
+                "lbfgs_from_cold_start": (lambda: cold, lbfgs, 1.0),
+                "from_lbfgs_optimum": (lambda: Guess.from_solution(sols["lbfgs_from_cold_start"]), None, 1.0),
+                "tol_1e-7_from_cold_start": (lambda: cold, tight, 1.0),
+                "tol_1e-7_from_own_optimum": (lambda: Guess.from_solution(ours), tight, 1.0),
+                "moco_scale_from_cold_start": (lambda: cold, None, float(model.nm)),
+                "moco_scale_from_own_optimum": (lambda: Guess.from_solution(ours), None, float(model.nm)),
+                "moco_scale_lbfgs_from_cold_start": (lambda: cold, lbfgs, float(model.nm))}
+    for label in ours_controls:
+        g, ipopt, scale = controls[label]
+        sols[label] = sol = ours_from(g(), label, ipopt, scale)
+        out["ours"][label]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+        lb = sols.get("lbfgs_from_cold_start")
+        out["ours"][label]["vs_lbfgs_optimum"] = None if lb is None else _similarity_all(model, _sol_traj(sol),
+                                                                                          _sol_traj(lb))
 
     cold_traj = {"time": cold.time, "q": cold.q, "qdot": cold.qdot, "activation": cold.activation,
                  "excitation": cold.excitation}
@@ -354,15 +361,15 @@ if __name__ == "__main__":
                     help="--compare: save each Moco solution here as JSON, and reuse one already saved")
     ap.add_argument("--moco-starts", nargs="*", default=["ours", "cold"], choices=["ours", "cold"],
                     help="--compare: Moco's guesses (our optimum, our cold start), solved in this order")
-    ap.add_argument("--no-ours-controls", action="store_true",
-                    help="--compare: skip our re-solves from our own optimum and with the L-BFGS Hessian")
+    ap.add_argument("--ours-controls", nargs="*", default=list(OURS_CONTROLS), choices=list(OURS_CONTROLS),
+                    help="--compare: our re-solves besides the cold-start one (none: skip them)")
     ap.add_argument("--moco-verbosity", type=int, default=0,
                     help="--compare: Moco's verbosity; > 0 also drops its stop file (delete it to end a solve early)")
     ap.add_argument("--moco-timeout", type=float, default=3600.0, help="--compare: seconds per Moco solve")
     args = ap.parse_args()
     if args.compare:
         print(json.dumps(compare(args.nodes, args.moco_dir, tuple(args.moco_starts), args.moco_parallel,
-                                 args.moco_max_iterations, args.moco_timeout, not args.no_ours_controls,
+                                 args.moco_max_iterations, args.moco_timeout, tuple(args.ours_controls),
                                  args.moco_verbosity), indent=1))
         raise SystemExit(0)
     print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else tuple(args.scaling),
