@@ -2,13 +2,24 @@
 
     python benchmarks/bench_predict.py                  # ours only: solve times and node scaling
     python benchmarks/bench_predict.py --moco --runs 3  # side by side with Moco (takes hours)
+    python benchmarks/bench_predict.py --compare --moco-dir /tmp/moco_bench --moco-max-iterations 1000
+        # both effort optima under one cost, each solver warm-started from the other's optimum
+
+``--compare`` evaluates every trajectory under our NLP (:mod:`gaitioc.ocp.evaluate`; accelerations solved
+from our implicit dynamics, and, to show why that is needed, finite differences of q̇), reports the largest
+constraint violation by group, Moco's goal value from the arrays (10·∫Σu³dt/d = 18 × ours at a feasible
+point), and re-solves ours from its own optimum, with IPOPT's L-BFGS Hessian (Moco's default), a tighter
+tolerance and Moco's objective scale. Moco guesses carry states and excitations.
 
 Both solve the half gait cycle of gait11dof18musc at 1.2 m/s, 1 s stride, with the goals Moco can
 express: effort (excitations cubed, divided by distance) + average speed + left/right symmetry
 (predictive), and joint-angle tracking + squared excitations (tracking). Ours: trapezoidal
 collocation with exact derivatives; Moco: MocoCasADiSolver (trapezoidal as well, finite-difference
 derivatives of the OpenSim model) in its own process. Both start from the same guess: our
-cold-start solution. Ours runs on one thread; Moco by default on all hardware threads (its
+cold-start solution (states and excitations; before 2026-12-20 Moco's guess had states only). The
+predictive effort weight is n_muscles = 18, so that our objective equals Moco's goal value (weight 10,
+Σu³ not averaged) and IPOPT's absolute tolerance means the same on both sides. Ours runs on one
+thread; Moco by default on all hardware threads (its
 finite-difference Jacobians parallelise over mesh points), which favours Moco; ``--moco-parallel 0``
 makes it single-threaded too (about 45 minutes per capped prediction here). Keep the machine idle
 while timing. Wall times are of the solve only (ours: IPOPT; Moco: ``study.solve()``).
@@ -85,7 +96,9 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
                  "moco_parallel": moco_parallel, "moco_max_iterations": moco_max_iterations}
 
     if runs > 0:
-        pred = [_ours(model, task, mesh, EFFORT_ONLY, {"effort": 1.0}, guess) for _ in range(runs)]
+        # effort weight n_muscles: our objective then equals Moco's goal value, so IPOPT's absolute
+        # tolerance stops both at the same point (with weight 1 ours stops 18× earlier; docs/benchmarks.md)
+        pred = [_ours(model, task, mesh, EFFORT_ONLY, {"effort": float(model.nm)}, guess) for _ in range(runs)]
         ref_sol = pred[0]
         reference = Reference(ref_sol.time, {n: ref_sol.q[:, ref_sol.coordinate_names.index(n)] for n in joints})
         trk = [_ours(model, task, mesh, TRACK_TERMS, {"control": 1.0, "track_kinematics": TRACK_WEIGHT}, guess, reference)
@@ -104,7 +117,8 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
                 client.export_osim(desc, osim)
                 guess_sto = Path(tmp) / "guess.sto"
                 client.moco_guess_from_arrays(str(osim), str(guess_sto), guess.time, model.coordinate_names, guess.q,
-                                              guess.qdot, model.muscle_names, guess.activation)
+                                              guess.qdot, model.muscle_names, guess.activation,
+                                              excitation=guess.excitation)
                 for name in ("predictive", "tracking"):
                     res = []
                     for _ in range(runs):
@@ -305,6 +319,7 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
         g, ipopt, scale = controls[label]
         sols[label] = sol = ours_from(g(), label, ipopt, scale)
         out["ours"][label]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+        out["ours"][label]["active_bounds"] = _active_bounds(problem, pack(problem, Guess.from_solution(sol)))
         lb = sols.get("lbfgs_from_cold_start")
         out["ours"][label]["vs_lbfgs_optimum"] = None if lb is None else _similarity_all(model, _sol_traj(sol),
                                                                                           _sol_traj(lb))
