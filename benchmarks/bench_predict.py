@@ -331,7 +331,8 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
         osim = Path(tmp) / "model.osim"
         client.export_osim(desc, osim)
         for start in moco_starts:
-            src = ours_traj if start == "ours" else cold_traj
+            src = {"ours": lambda: ours_traj, "cold": lambda: cold_traj,
+                   "ours_moco_scale": lambda: _sol_traj(sols["moco_scale_from_cold_start"])}[start]()
             sto = Path(tmp) / f"guess_{start}.sto"
             client.moco_guess_from_arrays(str(osim), str(sto), src["time"], model.coordinate_names, src["q"], src["qdot"],
                                           model.muscle_names, src["activation"], excitation=src["excitation"])
@@ -350,7 +351,8 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
             r["vs_its_guess"] = _similarity_all(model, traj, src)
             moco[f"from_{start}"] = r
             # our solver from Moco's optimum
-            sol = ours_from(_guess(model, traj), f"from_moco_{start}")
+            sol = ours_from(_guess(model, traj), f"from_moco_{start}",
+                            scale=float(model.nm) if start == "ours_moco_scale" else 1.0)
             out["ours"][f"from_moco_{start}"]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
             out["ours"][f"from_moco_{start}"]["vs_its_guess"] = _similarity_all(model, _sol_traj(sol), traj)
     out["moco"] = moco
@@ -374,8 +376,9 @@ if __name__ == "__main__":
                     help="only the one-cost comparison with Moco and the cross-warm-starts (see docs/benchmarks.md)")
     ap.add_argument("--moco-dir", type=Path, default=None,
                     help="--compare: save each Moco solution here as JSON, and reuse one already saved")
-    ap.add_argument("--moco-starts", nargs="*", default=["ours", "cold"], choices=["ours", "cold"],
-                    help="--compare: Moco's guesses (our optimum, our cold start), solved in this order")
+    ap.add_argument("--moco-starts", nargs="*", default=["ours", "cold"], choices=["ours", "cold", "ours_moco_scale"],
+                    help="--compare: Moco's guesses (our optimum, our cold start, our optimum at Moco's objective scale, "
+                         "which needs --ours-controls moco_scale_from_cold_start), solved in this order")
     ap.add_argument("--ours-controls", nargs="*", default=list(OURS_CONTROLS), choices=list(OURS_CONTROLS),
                     help="--compare: our re-solves besides the cold-start one (none: skip them)")
     ap.add_argument("--moco-verbosity", type=int, default=0,
