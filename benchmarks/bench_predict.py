@@ -3,13 +3,24 @@
     python benchmarks/bench_predict.py                  # ours only: solve times and node scaling
     python benchmarks/bench_predict.py --moco --runs 3  # side by side with Moco (takes hours)
     python benchmarks/bench_predict.py --runs 0 --no-scaling --warm   # warm re-solves only
+    python benchmarks/bench_predict.py --compare --moco-dir /tmp/moco_bench --moco-max-iterations 1000
+        # both effort optima under one cost, each solver warm-started from the other's optimum
+
+``--compare`` evaluates every trajectory under our NLP (:mod:`gaitioc.ocp.evaluate`; accelerations solved
+from our implicit dynamics, and, to show why that is needed, finite differences of q̇), reports the largest
+constraint violation by group, Moco's goal value from the arrays (10·∫Σu³dt/d = 18 × ours at a feasible
+point), and re-solves ours from its own optimum, with IPOPT's L-BFGS Hessian (Moco's default), a tighter
+tolerance and Moco's objective scale. Moco guesses carry states and excitations.
 
 Both solve the half gait cycle of gait11dof18musc at 1.2 m/s, 1 s stride, with the goals Moco can
 express: effort (excitations cubed, divided by distance) + average speed + left/right symmetry
 (predictive), and joint-angle tracking + squared excitations (tracking). Ours: trapezoidal
 collocation with exact derivatives; Moco: MocoCasADiSolver (trapezoidal as well, finite-difference
 derivatives of the OpenSim model) in its own process. Both start from the same guess: our
-cold-start solution. Ours runs on one thread; Moco by default on all hardware threads (its
+cold-start solution (states and excitations; before 2026-12-20 Moco's guess had states only). The
+predictive effort weight is n_muscles = 18, so that our objective equals Moco's goal value (weight 10,
+Σu³ not averaged) and IPOPT's absolute tolerance means the same on both sides. Ours runs on one
+thread; Moco by default on all hardware threads (its
 finite-difference Jacobians parallelise over mesh points), which favours Moco; ``--moco-parallel 0``
 makes it single-threaded too (about 45 minutes per capped prediction here). Keep the machine idle
 while timing. Wall times are of the solve only (ours: IPOPT; Moco: ``study.solve()``).
@@ -25,6 +36,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import resource
 import statistics
 import tempfile
 import time
@@ -33,6 +46,8 @@ from pathlib import Path
 import numpy as np
 
 from gaitioc.model import load_preset
+from gaitioc.ocp.evaluate import accelerations_from_dynamics, evaluate, pack
+from gaitioc.ocp.problem import Guess
 from gaitioc.ocp.reference import Reference
 from gaitioc.ocp.solve import CONTINUATION_NODES, cold_start, gait_model, gait_problem, inner_terms, predict
 from gaitioc.ocp.task import GaitTask, Transcription
@@ -131,7 +146,9 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
                  "moco_parallel": moco_parallel, "moco_max_iterations": moco_max_iterations}
 
     if runs > 0:
-        pred = [_ours(model, task, mesh, EFFORT_ONLY, {"effort": 1.0}, guess) for _ in range(runs)]
+        # effort weight n_muscles: our objective then equals Moco's goal value, so IPOPT's absolute
+        # tolerance stops both at the same point (with weight 1 ours stops 18× earlier; docs/benchmarks.md)
+        pred = [_ours(model, task, mesh, EFFORT_ONLY, {"effort": float(model.nm)}, guess) for _ in range(runs)]
         ref_sol = pred[0]
         reference = Reference(ref_sol.time, {n: ref_sol.q[:, ref_sol.coordinate_names.index(n)] for n in joints})
         trk = [_ours(model, task, mesh, TRACK_TERMS, {"control": 1.0, "track_kinematics": TRACK_WEIGHT}, guess, reference)
@@ -150,7 +167,8 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
                 client.export_osim(desc, osim)
                 guess_sto = Path(tmp) / "guess.sto"
                 client.moco_guess_from_arrays(str(osim), str(guess_sto), guess.time, model.coordinate_names, guess.q,
-                                              guess.qdot, model.muscle_names, guess.activation)
+                                              guess.qdot, model.muscle_names, guess.activation,
+                                              excitation=guess.excitation)
                 for name in ("predictive", "tracking"):
                     res = []
                     for _ in range(runs):
@@ -198,6 +216,204 @@ def main(nodes=50, runs=3, moco=False, scaling=(15, 25, 50, 100), moco_parallel=
     return out
 
 
+# -- one cost for both optima, cross-warm-starts ---------------------------------------------------
+#: Moco's effort goal is 10·∫Σ_i u_i³ dt / d over the 18 muscles; ours is (10/18)·∫Σ_i u_i³ dt / d
+#: with weight 1 (d = v·T for both at a feasible point): Moco's value = n_muscles × ours.
+MOCO_EFFORT_WEIGHT = 10.0
+#: Our re-solves run by ``compare`` beside the cold-start one (labels of its ``controls``).
+OURS_CONTROLS = ("from_own_optimum", "lbfgs_from_own_optimum", "lbfgs_from_cold_start", "from_lbfgs_optimum",
+                 "tol_1e-7_from_cold_start", "tol_1e-7_from_own_optimum", "moco_scale_from_cold_start",
+                 "moco_scale_from_own_optimum", "moco_scale_lbfgs_from_cold_start")
+
+
+def _cpu_children() -> float:
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
+def _traj_from_moco(model, r) -> dict:
+    """A Moco result's arrays in our coordinate and muscle order."""
+    ci = [list(r["coordinates"]).index(n) for n in model.coordinate_names]
+    mi = [list(r["muscles"]).index(n) for n in model.muscle_names]
+    return {"time": np.asarray(r["time"], float), "q": np.asarray(r["q"], float)[:, ci],
+            "qdot": np.asarray(r["qdot"], float)[:, ci], "activation": np.asarray(r["activation"], float)[:, mi],
+            "excitation": np.asarray(r["excitation"], float)[:, mi]}
+
+
+def _guess(model, traj, qddot: str = "dynamics") -> Guess:
+    """A Guess from a foreign trajectory; q̈ solved from our dynamics or finite differences of q̇."""
+    if qddot == "dynamics":
+        qdd = accelerations_from_dynamics(model, traj["q"], traj["qdot"], traj["activation"])
+    else:
+        qdd = np.gradient(traj["qdot"], traj["time"], axis=0)
+    n = len(traj["time"])
+    return Guess(traj["time"] - traj["time"][0], traj["q"], traj["qdot"], qdd, traj["activation"],
+                 traj["excitation"], np.zeros((n, 0)))
+
+
+def _moco_effort(model, traj) -> float:
+    """Moco's effort goal (trapezoidal quadrature, divided by the pelvis displacement) from arrays."""
+    i_tx = model.coordinate_names.index("pelvis_tx")
+    d = traj["q"][-1, i_tx] - traj["q"][0, i_tx]
+    return float(MOCO_EFFORT_WEIGHT * np.trapezoid(np.sum(traj["excitation"] ** 3, axis=1), traj["time"]) / d)
+
+
+def _active_bounds(problem, x, tol=1e-6) -> dict[str, int]:
+    """How many variables lie at a bound, by kind (pelvis_tx's fixed start excluded)."""
+    P, nz, nq, nm = problem.n_points, problem.nz, problem.model.nq, problem.model.nm
+    at = (np.minimum(x - problem.lbx, problem.ubx - x) <= tol)[:nz * P].reshape(P, nz)
+    at[0, problem.i_tx] = False
+    kinds = {"q": slice(0, nq), "qdot": slice(nq, 2 * nq), "qddot": slice(2 * nq, 3 * nq),
+             "activation": slice(3 * nq, 3 * nq + nm), "excitation": slice(3 * nq + nm, 3 * nq + 2 * nm)}
+    return {k: int(at[:, sl].sum()) for k, sl in kinds.items()}
+
+
+def _summary(problem, weights, model, traj, sol=None) -> dict:
+    """A trajectory under our cost (q̈ from our dynamics, and from finite differences) and Moco's."""
+    out = {}
+    for how in ("dynamics", "finite_differences"):
+        g = Guess.from_solution(sol) if (sol is not None and how == "dynamics") else _guess(model, traj, how)
+        ev = evaluate(problem, weights, g)
+        ev["constraint_groups"] = {k: float(f"{v:.3g}") for k, v in ev["constraint_groups"].items()}
+        out["ours_cost_qddot_" + ("solution" if sol is not None and how == "dynamics" else how)] = ev
+    out["moco_cost_from_arrays"] = _moco_effort(model, traj)
+    out["active_bounds"] = _active_bounds(problem, pack(problem, Guess.from_solution(sol) if sol is not None
+                                                        else _guess(model, traj)))
+    return out
+
+
+def _sol_traj(sol) -> dict:
+    return {"time": sol.time, "q": sol.q, "qdot": sol.qdot, "activation": sol.activation, "excitation": sol.excitation}
+
+
+def _similarity_all(model, a, b) -> dict:
+    joints = [i for i, n in enumerate(model.coordinate_names) if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))]
+    rmse, r = _similarity(a["time"], a["q"][:, joints], b["time"], b["q"][:, joints])
+    return {"rmse_deg": round(rmse, 3), "pearson_r": round(r, 4),
+            "excitation_rmse": round(float(np.sqrt(np.mean((a["excitation"] - b["excitation"]) ** 2))), 4)}
+
+
+def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, timeout, save: Path | None,
+                verbosity=0) -> dict:
+    """One Moco prediction (or the one saved at ``save``); returns its result with our-order arrays."""
+    from gaitioc.opensim_backend import client
+
+    if save is not None and save.exists():
+        data = json.loads(save.read_text())
+        return data | {"reused_from": str(save)}
+    cpu0, t0 = _cpu_children(), time.perf_counter()
+    r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=MOCO_EFFORT_WEIGHT,
+                            guess_states_sto=str(guess_sto), transcription="trapezoidal",
+                            coordinates=model.coordinate_names, max_iterations=max_iterations, parallel=parallel,
+                            timeout=timeout, verbosity=verbosity)
+    traj = _traj_from_moco(model, r)
+    data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
+                              "objective_terms")}
+    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
+             "trajectory": {k: np.asarray(v).tolist() for k, v in traj.items()}}
+    if save is not None:
+        save.parent.mkdir(parents=True, exist_ok=True)
+        tmp_path = save.with_suffix(".part")
+        tmp_path.write_text(json.dumps(data))
+        os.replace(tmp_path, save)
+    return data
+
+
+def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
+            moco_max_iterations=1000, moco_timeout=3600.0, ours_controls=OURS_CONTROLS, moco_verbosity=0) -> dict:
+    """Both optima under one cost, and each solver started from the other's optimum (see docs/benchmarks.md)."""
+    from gaitioc.opensim_backend import client
+
+    desc = load_preset("gait11dof18musc")
+    model = gait_model(desc)
+    task, mesh = GaitTask(speed=SPEED, stride_time=STRIDE), Transcription(nodes)
+    weights = {"effort": 1.0}
+    problem = gait_problem(model, task, EFFORT_ONLY, mesh)
+    cold = cold_start(model, task, mesh)
+    out: dict = {"preset": desc.name, "nodes": nodes, "transcription": "trapezoidal", "weights": weights,
+                 "moco_effort_weight": MOCO_EFFORT_WEIGHT, "moco_max_iterations": moco_max_iterations,
+                 "moco_parallel": moco_parallel, "expected_moco_over_ours": model.nm}
+
+    def ours_from(guess, label, ipopt=None, scale=1.0):
+        c0 = time.process_time()
+        sol = problem.solve({"effort": scale}, guess, ipopt=ipopt)
+        res = {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective / scale,
+               "max_constraint_violation": sol.max_constraint_violation,
+               "solve_s": round(sol.solve_time_s, 3), "cpu_s": round(time.process_time() - c0, 3), "load_1min": _load()}
+        if ipopt:
+            res["ipopt"] = dict(ipopt)
+        if scale != 1.0:
+            res["effort_weight"] = scale  # objective above: divided by it (our weight-1 scale)
+        out.setdefault("ours", {})[label] = res
+        return sol
+
+    ours = ours_from(cold, "from_cold_start")
+    ours_traj = _sol_traj(ours)
+    out["ours"]["from_cold_start"] |= _summary(problem, weights, model, ours_traj, ours)
+    out["self_check"] = {"sol_objective": ours.objective,
+                         "evaluated": out["ours"]["from_cold_start"]["ours_cost_qddot_solution"]["objective"]}
+    out["self_check"]["rel_diff"] = abs(out["self_check"]["evaluated"] / ours.objective - 1)
+
+    # what IPOPT does from an optimum without its multipliers, with the exact and with Moco's L-BFGS
+    # Hessian, with a tighter tolerance, and with Moco's objective scale (effort weight n_muscles)
+    lbfgs = {"hessian_approximation": "limited-memory", "max_iter": moco_max_iterations}
+    tight = {"tol": 1e-7, "max_iter": 1000}
+    sols = {}
+    controls = {"from_own_optimum": (lambda: Guess.from_solution(ours), None, 1.0),
+                "lbfgs_from_own_optimum": (lambda: Guess.from_solution(ours), lbfgs, 1.0),
+                "lbfgs_from_cold_start": (lambda: cold, lbfgs, 1.0),
+                "from_lbfgs_optimum": (lambda: Guess.from_solution(sols["lbfgs_from_cold_start"]), None, 1.0),
+                "tol_1e-7_from_cold_start": (lambda: cold, tight, 1.0),
+                "tol_1e-7_from_own_optimum": (lambda: Guess.from_solution(ours), tight, 1.0),
+                "moco_scale_from_cold_start": (lambda: cold, None, float(model.nm)),
+                "moco_scale_from_own_optimum": (lambda: Guess.from_solution(ours), None, float(model.nm)),
+                "moco_scale_lbfgs_from_cold_start": (lambda: cold, lbfgs, float(model.nm))}
+    for label in ours_controls:
+        g, ipopt, scale = controls[label]
+        sols[label] = sol = ours_from(g(), label, ipopt, scale)
+        out["ours"][label]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+        out["ours"][label]["active_bounds"] = _active_bounds(problem, pack(problem, Guess.from_solution(sol)))
+        lb = sols.get("lbfgs_from_cold_start")
+        out["ours"][label]["vs_lbfgs_optimum"] = None if lb is None else _similarity_all(model, _sol_traj(sol),
+                                                                                          _sol_traj(lb))
+
+    cold_traj = {"time": cold.time, "q": cold.q, "qdot": cold.qdot, "activation": cold.activation,
+                 "excitation": cold.excitation}
+    moco: dict = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        osim = Path(tmp) / "model.osim"
+        client.export_osim(desc, osim)
+        for start in moco_starts:
+            src = {"ours": lambda: ours_traj, "cold": lambda: cold_traj,
+                   "ours_moco_scale": lambda: _sol_traj(sols["moco_scale_from_cold_start"])}[start]()
+            sto = Path(tmp) / f"guess_{start}.sto"
+            client.moco_guess_from_arrays(str(osim), str(sto), src["time"], model.coordinate_names, src["q"], src["qdot"],
+                                          model.muscle_names, src["activation"], excitation=src["excitation"])
+            save = None if moco_dir is None else Path(moco_dir) / f"moco_from_{start}_{nodes}.json"
+            try:
+                r = _moco_solve(model, osim, sto, tmp, nodes, moco_max_iterations, moco_parallel, moco_timeout, save,
+                                moco_verbosity)
+            except Exception as exc:  # a timeout: report it and go on with what there is
+                moco[f"from_{start}"] = {"error": str(exc)}
+                continue
+            traj = {k: np.asarray(v) for k, v in r.pop("trajectory").items()}
+            r["guess_has_excitations"] = True
+            r |= _summary(problem, weights, model, traj)
+            r["moco_over_ours"] = r["objective"] / r["ours_cost_qddot_dynamics"]["objective"]
+            r["vs_ours_optimum"] = _similarity_all(model, traj, ours_traj)
+            r["vs_its_guess"] = _similarity_all(model, traj, src)
+            moco[f"from_{start}"] = r
+            # our solver from Moco's optimum
+            sol = ours_from(_guess(model, traj), f"from_moco_{start}",
+                            scale=float(model.nm) if start == "ours_moco_scale" else 1.0)
+            out["ours"][f"from_moco_{start}"]["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+            out["ours"][f"from_moco_{start}"]["vs_its_guess"] = _similarity_all(model, _sol_traj(sol), traj)
+    out["moco"] = moco
+    out["ours"]["from_cold_start"]["moco_cost_over_ours"] = (out["ours"]["from_cold_start"]["moco_cost_from_arrays"]
+                                                             / ours.objective)
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--nodes", type=int, default=50)
@@ -210,6 +426,23 @@ if __name__ == "__main__":
     ap.add_argument("--moco-max-iterations", type=int, default=MOCO_MAX_ITERATIONS,
                     help="IPOPT iteration cap of Moco's solves (a capped run's time is a lower bound)")
     ap.add_argument("--warm", action="store_true", help="also time warm re-solves of a 15-interval prediction")
+    ap.add_argument("--compare", action="store_true",
+                    help="only the one-cost comparison with Moco and the cross-warm-starts (see docs/benchmarks.md)")
+    ap.add_argument("--moco-dir", type=Path, default=None,
+                    help="--compare: save each Moco solution here as JSON, and reuse one already saved")
+    ap.add_argument("--moco-starts", nargs="*", default=["ours", "cold"], choices=["ours", "cold", "ours_moco_scale"],
+                    help="--compare: Moco's guesses (our optimum, our cold start, our optimum at Moco's objective scale, "
+                         "which needs --ours-controls moco_scale_from_cold_start), solved in this order")
+    ap.add_argument("--ours-controls", nargs="*", default=list(OURS_CONTROLS), choices=list(OURS_CONTROLS),
+                    help="--compare: our re-solves besides the cold-start one (none: skip them)")
+    ap.add_argument("--moco-verbosity", type=int, default=0,
+                    help="--compare: Moco's verbosity; > 0 also drops its stop file (delete it to end a solve early)")
+    ap.add_argument("--moco-timeout", type=float, default=3600.0, help="--compare: seconds per Moco solve")
     args = ap.parse_args()
+    if args.compare:
+        print(json.dumps(compare(args.nodes, args.moco_dir, tuple(args.moco_starts), args.moco_parallel,
+                                 args.moco_max_iterations, args.moco_timeout, tuple(args.ours_controls),
+                                 args.moco_verbosity), indent=1))
+        raise SystemExit(0)
     print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else tuple(args.scaling),
                           args.moco_parallel, args.moco_max_iterations, args.warm), indent=1))
