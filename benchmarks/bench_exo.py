@@ -50,6 +50,8 @@ def main() -> None:
     ap.add_argument("--weights", default="")
     ap.add_argument("--free-time", default="search", choices=("search", "nlp"))
     ap.add_argument("--no-trials", action="store_true")
+    ap.add_argument("--cases", nargs="+", default=list(assist.CASES), choices=list(assist.CASES),
+                    help="cold cases to solve (the continuation and the trials need all three)")
     ap.add_argument("--out", default="", help="also keep the cases' folders here")
     args = ap.parse_args()
     human, exo = load_preset("gait12dof18musc"), load_device("indego")
@@ -60,13 +62,16 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as tmp:
         folder = Path(args.out or tmp)
         sols = {}
-        for case in assist.CASES:
+        for case in args.cases:
             log: list = []
             (sol, model), timing = _timed(assist.optimise, human, exo, case, weights, task, args.nodes,
                                           free_time=args.free_time, log=log)
             out["cases"][case] = _record(sol, timing, log) | {"start": "cold"}
             sols[case] = (sol, model)
             print(json.dumps({case: out["cases"][case]}), flush=True)
+        if set(args.cases) != set(assist.CASES):
+            print(json.dumps(out, indent=1))
+            return
         log = []
         (sol, model), timing = _timed(assist.optimise, human, exo, "active", weights, task, args.nodes,
                                       guess=sols["passive"][0], free_time=args.free_time, log=log)

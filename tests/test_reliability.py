@@ -447,12 +447,14 @@ def test_an_internal_error_is_one_line_naming_its_log(tmp_path, monkeypatch, cap
 
     monkeypatch.setenv("GAITIOC_LOG_DIR", str(tmp_path / "logs"))
     monkeypatch.setattr("gaitioc.model.summary.summary", broken)
+    before = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     code, err = _cli_in_process(capsys, "model", "show")
     lines = err.strip().splitlines()
     assert code == 1 and len(lines) == 1 and "internal error: ZeroDivisionError: a bug" in lines[0], err
     log = Path(lines[0].split("traceback in ")[1].rstrip(")"))
     assert log.parent == tmp_path / "logs" and "Traceback" in log.read_text() and "ZeroDivisionError" in log.read_text()
-    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler and cli  # main() put the handlers back
+    # main() put back the handlers it found (SIG_IGN for SIGINT when the suite runs as a background job)
+    assert {sig: signal.getsignal(sig) for sig in before} == before and cli
 
 
 def test_messages_print_numbers_plainly(monkeypatch, capsys):

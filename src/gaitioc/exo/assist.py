@@ -103,6 +103,10 @@ WARM_IPOPT = {"mu_init": 1e-5}
 COLD_ITERATIONS = 500
 #: Stride-time search: first step and tolerance (s).
 STRIDE_STEP, STRIDE_TOL = 0.05, 5e-3
+#: Iteration cap of each search solve: a solve warm-started from a neighbouring stride time needs
+#: 5–80 iterations; one far beyond cycles in the flat optimum (the natural case at 50 intervals ran
+#: 3000 once) and is counted as failed, so the search goes on without it.
+SEARCH_ITERATIONS = 300
 
 
 def rescaled(guess: Guess, half_cycle: float, i_tx: int) -> Guess:
@@ -166,7 +170,8 @@ def optimise(human: ModelDescription, exo: ExoDescription, case: str, weights: M
         first = at_stride(float(np.clip(2 * guess.duration, lo, hi)), guess, warm)
     if free_time == "nlp":
         return solve(task, warm_start(model, first), warm), model
-    return stride_search(lambda stride, start: at_stride(stride, start, warm), first, (lo, hi)), model
+    capped = {"max_iter": SEARCH_ITERATIONS} | warm
+    return stride_search(lambda stride, start: at_stride(stride, start, capped), first, (lo, hi)), model
 
 
 def stride_search(solve_at, first: Solution, bounds: tuple[float, float], step: float = STRIDE_STEP,

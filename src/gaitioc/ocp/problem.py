@@ -77,11 +77,14 @@ IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, 
 #: From this many mesh intervals on, MUMPS orders the KKT matrix with METIS (nested dissection,
 #: ``mumps_pivot_order`` 5) instead of its automatic choice (AMF here). The KKT system of a mesh is
 #: banded with a periodic coupling (symmetry); METIS keeps its factorisation near linear in N:
-#: 0.12 instead of 0.47 CPU s per iteration at 100 intervals, where the solve now converges in 47
-#: iterations instead of stalling at IPOPT's acceptable level (docs/benchmarks.md, issue 15). On
-#: coarser meshes the ordering saves nothing (15 and 25 intervals: same optimum, same time), and
-#: MUMPS's own choice keeps their results — the 15-interval IOC and the demo — as they were.
-METIS_MIN_NODES = 30
+#: 0.12 instead of 0.47 CPU s per iteration at 100 intervals, where the solve then converges (47
+#: iterations) instead of stalling at IPOPT's acceptable level (docs/benchmarks.md, issue 15).
+#: Below, the ordering changes the rounding and through it which nearby optimum the flat problems
+#: end in: at 15 intervals (the IOC's and the demo's mesh) that changed the demo's path, and at 50
+#: the exoskeleton's natural case stopped converging in its cold stage. Until the objective is
+#: scaled so that IPOPT's tolerance means the same at every problem size, coarser meshes keep
+#: MUMPS's own choice.
+METIS_MIN_NODES = 75
 
 
 def default_solver_options(transcription: Transcription) -> dict:
