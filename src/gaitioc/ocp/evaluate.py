@@ -38,15 +38,7 @@ def accelerations_from_dynamics(model: GaitModel, q, qdot, activation, actuator_
 def pack(problem: GaitProblem, guess: Guess, T: Optional[float] = None) -> np.ndarray:
     """The NLP variables of ``guess`` resampled onto the problem's points (scaled; not clipped)."""
     T = problem.task.half_cycle_time if T is None else float(T)
-    t = problem.fractions * T
-    tt = guess.time / guess.time[-1] * T if problem.free_time else guess.time
-    cols = []
-    for arr in (guess.q, guess.qdot, guess.qddot, guess.activation, guess.excitation, guess.actuator_controls):
-        arr = np.asarray(arr, dtype=float).reshape(len(guess.time), -1)
-        cols.append(np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])], axis=1)
-                    if arr.shape[1] else np.zeros((len(t), 0)))
-    x = (np.concatenate(cols, axis=1) / problem.scale).ravel()
-    return np.append(x, T) if problem.free_time else x
+    return problem.pack(guess, T)
 
 
 def evaluate(problem: GaitProblem, weights: Mapping[str, float], guess: Guess,

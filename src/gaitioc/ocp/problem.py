@@ -386,7 +386,8 @@ class GaitProblem:
             self.ubx = np.append(self.ubx, task.half_cycle_bounds[1])
 
     # -- packing -------------------------------------------------------------------------------
-    def _pack(self, guess: Guess, T: float) -> np.ndarray:
+    def pack(self, guess: Guess, T: float) -> np.ndarray:
+        """The NLP variables of ``guess`` resampled onto this problem's points (scaled, not clipped)."""
         t = self.fractions * T
         tt = guess.time / guess.time[-1] * T if self.free_time else guess.time
         cols = []
@@ -395,9 +396,10 @@ class GaitProblem:
             cols.append(np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])], axis=1)
                         if arr.shape[1] else np.zeros((len(t), 0)))
         x = (np.concatenate(cols, axis=1) / self.scale).ravel()  # point-major, scaled: z_0, z_1, …
-        if self.free_time:
-            x = np.append(x, T)
-        return np.clip(x, self.lbx, self.ubx)
+        return np.append(x, T) if self.free_time else x
+
+    def _pack(self, guess: Guess, T: float) -> np.ndarray:
+        return np.clip(self.pack(guess, T), self.lbx, self.ubx)
 
     def _unpack(self, x: np.ndarray):
         P, nz = self.n_points, self.nz
