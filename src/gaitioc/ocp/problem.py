@@ -16,6 +16,11 @@ derivatives: everything nonlinear is one per-point SX function φ(z_k); the cons
 the Hessian of the Lagrangian are assembled from its per-point derivatives (block diagonal over the
 mesh) instead of differentiating the whole NLP, so a 50-interval problem builds in a fraction of a
 second. Variables are scaled (speeds by 5, accelerations by 50). IPOPT with MUMPS solves it.
+
+With a compliant-tendon model (``GaitModel(desc, tendon="compliant")``) the normalised tendon
+forces F̃_T are states too and their rates dF̃_T/dt slack controls (De Groote et al. 2016): the
+muscle–tendon equilibrium F̃_T − (a f_L f_V + f_PE)·cos α = 0 holds at every point, F̃_T is
+mirrored by the symmetry constraint, and the multibody residual takes the muscle forces F_iso·F̃_T.
 """
 from __future__ import annotations
 
@@ -30,6 +35,7 @@ from gaitioc import signals
 from gaitioc.errors import GaitiocError
 from gaitioc.model.dynamics import GaitModel
 from gaitioc.model.mirror import mirror_permutation
+from gaitioc.model.muscle import MAX_NORM_TENDON_FORCE, MIN_NORM_TENDON_FORCE, rigid_tendon_force_function
 from gaitioc.ocp.quantities import Point, Quantities
 from gaitioc.ocp.reference import Reference
 from gaitioc.ocp.solution import Solution
@@ -38,10 +44,15 @@ from gaitioc.ocp.terms import CostTerm, make_terms
 from gaitioc.ocp.terms.base import DEFAULT_LEG_LENGTH
 from gaitioc.units import G
 
+#: Quantities computed from rigid-tendon fibre lengths (refused on a compliant-tendon model).
+RIGID_TENDON_QUANTITIES = frozenset({"metabolic_rate"})
 QDOT_BOUND = 20.0  # rad/s (and m/s for translations)
 QDDOT_BOUND = 500.0  # rad/s²
 #: Typical magnitudes of speeds and accelerations: the NLP works with variables divided by these.
 QDOT_SCALE, QDDOT_SCALE = 5.0, 50.0
+#: Bound and scale of the compliant-tendon force rate dF̃_T/dt (1/s); F̃_T itself is bounded by
+#: the muscle model's [MIN_NORM_TENDON_FORCE, MAX_NORM_TENDON_FORCE].
+TENDON_FORCE_RATE_BOUND, TENDON_FORCE_RATE_SCALE = 100.0, 10.0
 
 
 class PathConstraint:
@@ -112,11 +123,13 @@ class Guess:
     activation: np.ndarray
     excitation: np.ndarray
     actuator_controls: np.ndarray
+    #: Normalised tendon forces (N, nm) of a compliant-tendon solution; None: estimated when packed.
+    tendon_force: Optional[np.ndarray] = None
 
     @classmethod
     def from_solution(cls, sol: Solution) -> "Guess":
         return cls(sol.time - sol.time[0], sol.q, sol.qdot, sol.qddot, sol.activation, sol.excitation,
-                   sol.actuator_controls)
+                   sol.actuator_controls, sol.tendon_force)
 
 
 class GaitProblem:
@@ -138,6 +151,11 @@ class GaitProblem:
                 raise GaitiocError(f"cost term '{term.name}' does not apply to model '{model.desc.name}'")
             self.terms.append(term.initialized(model))
         self.term_names = [t.name for t in self.terms]
+        self.compliant = bool(model.compliant)
+        if self.compliant:
+            needs = sorted({n for t in self.terms for n in t.needs} & RIGID_TENDON_QUANTITIES)
+            if needs:
+                raise GaitiocError(f"quantities {needs} assume rigid tendons: not available with a compliant-tendon model")
         desc = model.desc
         self.mass = desc.total_mass
         self.leg_length = desc.anthropometry.leg_length if desc.anthropometry else DEFAULT_LEG_LENGTH
@@ -206,27 +224,30 @@ class GaitProblem:
         return self.task.coordinate_bounds(self.model.desc)
 
     def _point_function(self) -> ca.Function:
-        """Everything nonlinear at one point: cost integrands, scaled residual, activation rates."""
+        """Everything nonlinear at one point: cost integrands, scaled residual, activation rates,
+        tendon equilibrium (compliant tendons), path constraints."""
         m = self.model
-        nq, nm = m.nq, m.nm
         zs = ca.SX.sym("z", self.nz)
         z = zs * ca.DM(self.scale)
-        q, qd, qdd = z[:nq], z[nq:2 * nq], z[2 * nq:3 * nq]
-        a, e, ea = z[3 * nq:3 * nq + nm], z[3 * nq + nm:3 * nq + 2 * nm], z[3 * nq + 2 * nm:]
+        q, qd, qdd, a, e, ea, ftn, dftn = self._split(z)
         par = ca.SX.sym("par", self.n_params)
         integrands = self._node_function()(q, qd, qdd, a, e, ea, par)
-        residual = m.implicit_residual(q, qd, qdd, a, ea) / (self.mass * G * self.leg_length)
+        tendon = [ftn] if self.compliant else []
+        residual = m.implicit_residual(q, qd, qdd, a, ea, *tendon) / (self.mass * G * self.leg_length)
         adot = m.activation_dot(e, a)
+        equilibrium = m.tendon_residual(a, q, qd, ftn, dftn) if self.compliant else ca.SX(0, 1)
         path = self._path_residuals(Point(q, qd, qdd, a, e, ea), par)
         self.n_path = int(path.numel())
-        return ca.Function("point", [zs, par], [ca.vertcat(integrands, residual, adot, path)])
+        self.n_tendon = int(equilibrium.numel())
+        return ca.Function("point", [zs, par], [ca.vertcat(integrands, residual, adot, equilibrium, path)])
 
     def _build(self) -> None:
         m, task = self.model, self.task
         nq, nm, na = m.nq, m.nm, m.n_actuators
-        self.nz = nz = 3 * nq + 2 * nm + na
+        nt_ = nm if self.compliant else 0
+        self.nz = nz = 3 * nq + 2 * nm + na + 2 * nt_
         self.scale = np.concatenate([np.ones(nq), np.full(nq, QDOT_SCALE), np.full(nq, QDDOT_SCALE),
-                                     np.ones(2 * nm + na)])
+                                     np.ones(2 * nm + na + nt_), np.full(nt_, TENDON_FORCE_RATE_SCALE)])
         frac = self._point_fractions()
         P = len(frac)
         self.fractions, self.n_points = frac, P
@@ -259,9 +280,12 @@ class GaitProblem:
         self.ng = int(g.numel())
 
     def _split(self, Z):
-        nq, nm = self.model.nq, self.model.nm
-        return (Z[:nq, :], Z[nq:2 * nq, :], Z[2 * nq:3 * nq, :], Z[3 * nq:3 * nq + nm, :],
-                Z[3 * nq + nm:3 * nq + 2 * nm, :], Z[3 * nq + 2 * nm:, :])
+        """q, q̇, q̈, a, e, actuator controls, F̃_T, dF̃_T/dt (the last two empty with rigid tendons):
+        rows of ``Z`` (one column per point) or entries of one point's ``z``."""
+        m = self.model
+        nt_ = m.nm if self.compliant else 0
+        cuts = np.cumsum([0, m.nq, m.nq, m.nq, m.nm, m.nm, m.n_actuators, nt_, nt_])
+        return tuple(Z[int(i):int(j), :] for i, j in zip(cuts[:-1], cuts[1:]))
 
     def _quadrature(self) -> np.ndarray:
         return self.transcription.quadrature()
@@ -283,22 +307,28 @@ class GaitProblem:
         m, task = self.model, self.task
         nq = m.nq
         nt = len(self.terms)
-        Q, QD, QDD, A, E, EA = self._split(Z)
-        npath = self.n_path
+        Q, QD, QDD, A, E, EA, FTN, DFTN = self._split(Z)
+        npath, nm, ntd = self.n_path, m.nm, self.n_tendon
         integrands, residual = PHI[:nt, :], PHI[nt:nt + nq, :]
-        adot, path = PHI[nt + nq:PHI.shape[0] - npath, :], PHI[PHI.shape[0] - npath:, :]
+        adot = PHI[nt + nq:nt + nq + nm, :]
+        equilibrium = PHI[nt + nq + nm:nt + nq + nm + ntd, :]
+        path = PHI[PHI.shape[0] - npath:, :]
+        states = [(Q, QD), (QD, QDD), (A, adot)] + ([(FTN, DFTN)] if self.compliant else [])
         P, n_int = self.n_points, self.transcription.nodes
         h = T / n_int
         g, names = [ca.vec(residual)], [("dynamics", residual.numel())]
+        if ntd:
+            g.append(ca.vec(equilibrium))
+            names.append(("tendon equilibrium", equilibrium.numel()))
         if self.transcription.scheme == "trapezoidal":
             k0, k1 = list(range(n_int)), list(range(1, n_int + 1))
-            for X, F in ((Q, QD), (QD, QDD), (A, adot)):
+            for X, F in states:
                 d = X[:, k1] - X[:, k0] - h / 2 * (F[:, k0] + F[:, k1])
                 g.append(ca.vec(d))
                 names.append(("defects", d.numel()))
         else:
             k0, km, k1 = list(range(0, P - 1, 2)), list(range(1, P, 2)), list(range(2, P, 2))
-            for X, F in ((Q, QD), (QD, QDD), (A, adot)):
+            for X, F in states:
                 d1 = X[:, k1] - X[:, k0] - h / 6 * (F[:, k0] + 4 * F[:, km] + F[:, k1])
                 d2 = X[:, km] - 0.5 * (X[:, k0] + X[:, k1]) - h / 8 * (F[:, k0] - F[:, k1])
                 g += [ca.vec(d1), ca.vec(d2)]
@@ -313,7 +343,7 @@ class GaitProblem:
         perm_m = mirror_permutation(m.muscle_names)
         keep = [i for i in range(nq) if i != self.i_tx]
         sym = ca.vertcat(Q[perm_q, -1][keep] - Q[keep, 0], QD[perm_q, -1][keep] - QD[keep, 0],
-                         A[perm_m, -1] - A[:, 0])
+                         A[perm_m, -1] - A[:, 0], *([FTN[perm_m, -1] - FTN[:, 0]] if self.compliant else []))
         g.append(sym)
         names.append(("symmetry", sym.numel()))
         speed = Q[self.i_tx, -1] - Q[self.i_tx, 0] - task.speed * T
@@ -374,10 +404,13 @@ class GaitProblem:
         m, task, P = self.model, self.task, self.n_points
         nq, nm = m.nq, m.nm
         qlo, qhi = self._bounds()
+        nt_ = nm if self.compliant else 0
         lo = np.concatenate([qlo, np.full(nq, -QDOT_BOUND), np.full(nq, -QDDOT_BOUND), np.full(nm, task.min_activation),
-                             np.full(nm, task.min_activation), [a.min_control for a in m.desc.actuators]])
+                             np.full(nm, task.min_activation), [a.min_control for a in m.desc.actuators],
+                             np.full(nt_, MIN_NORM_TENDON_FORCE), np.full(nt_, -TENDON_FORCE_RATE_BOUND)])
         hi = np.concatenate([qhi, np.full(nq, QDOT_BOUND), np.full(nq, QDDOT_BOUND), np.ones(nm), np.ones(nm),
-                             [a.max_control for a in m.desc.actuators]])
+                             [a.max_control for a in m.desc.actuators],
+                             np.full(nt_, MAX_NORM_TENDON_FORCE), np.full(nt_, TENDON_FORCE_RATE_BOUND)])
         LO, HI = np.tile((lo / self.scale)[:, None], (1, P)), np.tile((hi / self.scale)[:, None], (1, P))
         LO[self.i_tx, 0] = HI[self.i_tx, 0] = 0.0
         self.lbx, self.ubx = LO.ravel(order="F"), HI.ravel(order="F")
@@ -391,12 +424,32 @@ class GaitProblem:
         t = self.fractions * T
         tt = guess.time / guess.time[-1] * T if self.free_time else guess.time
         cols = []
-        for arr in (guess.q, guess.qdot, guess.qddot, guess.activation, guess.excitation, guess.actuator_controls):
+
+        def resampled(arr):
             arr = np.asarray(arr, dtype=float).reshape(len(guess.time), -1)
-            cols.append(np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])], axis=1)
-                        if arr.shape[1] else np.zeros((len(t), 0)))
+            return (np.stack([np.interp(t, tt, arr[:, j]) for j in range(arr.shape[1])], axis=1)
+                    if arr.shape[1] else np.zeros((len(t), 0)))
+
+        for arr in (guess.q, guess.qdot, guess.qddot, guess.activation, guess.excitation, guess.actuator_controls):
+            cols.append(resampled(arr))
+        if self.compliant:
+            ftn = resampled(guess.tendon_force if guess.tendon_force is not None
+                            else self._equilibrium_tendon_force(guess))
+            cols += [ftn, np.gradient(ftn, t, axis=0)]
         x = (np.concatenate(cols, axis=1) / self.scale).ravel()  # point-major, scaled: z_0, z_1, …
         return np.append(x, T) if self.free_time else x
+
+    def _equilibrium_tendon_force(self, guess: Guess) -> np.ndarray:
+        """F̃_T of a guess without tendon forces: the rigid-tendon muscle force / F_iso at each of its rows."""
+        m, n = self.model, len(guess.time)
+        q, qd = np.asarray(guess.q, float).reshape(n, -1), np.asarray(guess.qdot, float).reshape(n, -1)
+        a = np.asarray(guess.activation, float).reshape(n, -1)
+        lmt = np.asarray(m.mt_length.map(n)(q.T)).T
+        vmt = np.asarray(m.mt_velocity.map(n)(q.T, qd.T)).T
+        force = rigid_tendon_force_function().map(n * m.nm)
+        p = np.tile(np.asarray(m.muscle_parameters, float), (1, n))
+        F = np.asarray(force(a.ravel(), lmt.ravel(), vmt.ravel(), p)).reshape(n, m.nm)
+        return F / np.asarray(m.muscle_parameters, float)[0]
 
     def _pack(self, guess: Guess, T: float) -> np.ndarray:
         return np.clip(self.pack(guess, T), self.lbx, self.ubx)
@@ -404,11 +457,9 @@ class GaitProblem:
     def _unpack(self, x: np.ndarray):
         P, nz = self.n_points, self.nz
         Zt = np.asarray(x[:nz * P]).reshape(P, nz) * self.scale
-        nq, nm = self.model.nq, self.model.nm
-        cuts = np.cumsum([nq, nq, nq, nm, nm])
-        q, qd, qdd, a, e, ea = np.split(Zt, cuts, axis=1)
+        q, qd, qdd, a, e, ea, ftn, _dftn = self._split(Zt.T)
         T = float(x[-1]) if self.free_time else self.task.half_cycle_time
-        return (q, qd, a, e, ea, qdd), T
+        return (q.T, qd.T, a.T, e.T, ea.T, qdd.T, ftn.T if self.compliant else None), T
 
     def parameters(self, weights: Mapping[str, float], reference: Optional[Reference], T: float) -> np.ndarray:
         """The NLP parameter vector: weights (defaults for terms not given), then per-point term parameters."""
@@ -480,7 +531,7 @@ class GaitProblem:
         #: the primal-dual point IPOPT returned, for :meth:`weight_sensitivity`
         self.last_point = {"x": x, "p": np.asarray(p, dtype=float), "lam_x": np.asarray(res["lam_x"]).ravel(),
                            "lam_g": np.asarray(res["lam_g"]).ravel()}
-        (q, qd, a, e, ea, qdd), T = self._unpack(x)
+        (q, qd, a, e, ea, qdd, ftn), T = self._unpack(x)
         if reference is not None and self.free_time:
             p = self.parameters(weights, reference, T)
         C = np.asarray(self._cost_vector(x, p)).ravel()
@@ -495,7 +546,7 @@ class GaitProblem:
             time=time, coordinate_names=list(self.model.coordinate_names), muscle_names=list(self.model.muscle_names),
             actuator_names=list(self.model.actuator_names),
             coordinate_joints=[j.name for j in self.model.desc.joints for _ in j.coordinates],
-            q=q, qdot=qd, qddot=qdd, activation=a, excitation=e, actuator_controls=ea, grf=grf,
+            q=q, qdot=qd, qddot=qdd, activation=a, excitation=e, actuator_controls=ea, grf=grf, tendon_force=ftn,
             cost_vector={n: float(c) for n, c in zip(self.term_names, C)},
             weights={n: float(w) for n, w in zip(self.term_names, p[:len(self.term_names)])},
             objective=float(res["f"]), status=status, success=success,

@@ -42,6 +42,8 @@ __all__ = ["Solution", "SUMMARY_FILE", "trajectory_files", "coordinate_joints_of
 SUMMARY_FILE = "summary.json"
 FORMAT = "gaitioc.solution/1"
 _TRAJECTORIES = ("states", "controls", "grf", "accelerations")
+#: Column name (after /forceset/<muscle>/) of the normalised tendon force state, as Moco names it.
+TENDON_FORCE_STATE = "normalized_tendon_force"
 _SIDES = ("r", "l")
 _GRF_PARTS = {"fx": 0, "fy": 1, "cop": 2}
 
@@ -85,6 +87,7 @@ class Solution:
     model_name: str
     message: str = ""
     coordinate_joints: list[str] = field(default_factory=list)  # joint of each coordinate (for save)
+    tendon_force: Optional[np.ndarray] = None  # (N, nm) normalised tendon forces F_T/F_iso (compliant tendons)
 
     def __post_init__(self) -> None:
         self.time = np.asarray(self.time, dtype=float).reshape(-1)
@@ -106,6 +109,10 @@ class Solution:
             if value.shape != (n, width):
                 raise ValueError(f"solution.{attr} has shape {value.shape}, expected {(n, width)}")
             setattr(self, attr, value)
+        if self.tendon_force is not None:
+            self.tendon_force = np.asarray(self.tendon_force, dtype=float)
+            if self.tendon_force.shape != (n, nm):
+                raise ValueError(f"solution.tendon_force has shape {self.tendon_force.shape}, expected {(n, nm)}")
         grf = {}
         for side in _SIDES:
             if side not in self.grf:
@@ -247,6 +254,7 @@ class Solution:
             model_name=self.model_name,
             message=self.message,
             coordinate_joints=list(self.coordinate_joints),
+            tendon_force=None if self.tendon_force is None else join(self.tendon_force, self.tendon_force[:, pm]),
         )
 
     # -- files ---------------------------------------------------------------------------------
@@ -255,9 +263,12 @@ class Solution:
             raise ValueError("Solution.coordinate_joints (the joint of each coordinate) is needed to save "
                              "OpenSim /jointset/<joint>/<coord> columns")
         paths = [f"/jointset/{j}/{c}" for j, c in zip(self.coordinate_joints, self.coordinate_names)]
+        tendon = [f"/forceset/{m}/{TENDON_FORCE_STATE}" for m in self.muscle_names]
         return {
             "states": [f"{p}/value" for p in paths] + [f"{p}/speed" for p in paths]
-                      + [f"/forceset/{m}/activation" for m in self.muscle_names],
+                      + [f"/forceset/{m}/activation" for m in self.muscle_names]
+                      + (tendon if getattr(self, "tendon_force", None) is not None else []),
+            "tendon": tendon,
             "controls": [f"/forceset/{m}" for m in self.muscle_names]
                         + [f"/forceset/{a}" for a in self.actuator_names],
             "grf": [f"ground_force_{s}_{p}{a}" for s in _SIDES for p in "vp" for a in "xyz"]
@@ -274,7 +285,8 @@ class Solution:
             grf_cols += [g[:, 0:1], g[:, 1:2], zeros, g[:, 2:3], zeros, zeros]
         grf_cols += [np.zeros((n, 6))]
         return {
-            "states": np.hstack([self.q, self.qdot, self.activation]),
+            "states": np.hstack([self.q, self.qdot, self.activation]
+                                + ([self.tendon_force] if self.tendon_force is not None else [])),
             "controls": np.hstack([self.excitation, self.actuator_controls]),
             "grf": np.hstack(grf_cols),
             "accelerations": self.qddot,
@@ -314,6 +326,8 @@ class Solution:
         for name in self._ARRAYS:
             d[name] = _jsonable(np.asarray(getattr(self, name)))
         d["grf"] = {side: _jsonable(self.grf[side]) for side in _SIDES}
+        if self.tendon_force is not None:
+            d["tendon_force"] = _jsonable(self.tendon_force)
         return d
 
     @classmethod
@@ -326,6 +340,8 @@ class Solution:
             n = arrays["time"].size
             for name in cls._ARRAYS[1:]:
                 arrays[name] = arrays[name].reshape(n, -1) if arrays[name].size else np.zeros((n, 0))
+            if "tendon_force" in data:
+                arrays["tendon_force"] = np.array(_decode_array(data["tendon_force"]), dtype=float).reshape(n, -1)
             return cls(coordinate_names=[str(c) for c in data["coordinate_names"]],
                        muscle_names=[str(m) for m in data["muscle_names"]],
                        actuator_names=[str(a) for a in data["actuator_names"]],
@@ -457,6 +473,8 @@ class Solution:
                 raise DataError(f"{tpath}: time column differs from {files['states']}")
             tables[kind] = np.column_stack([table.column(lab) for lab in labels[kind]]) \
                 if labels[kind] else np.zeros((table.n_rows, 0))
+            if kind == "states" and labels["tendon"] and all(lab in table.columns for lab in labels["tendon"]):
+                tables["tendon"] = np.column_stack([table.column(lab) for lab in labels["tendon"]])
         nq, nm = len(coords), len(muscles)
         st, ct, gt = tables["states"], tables["controls"], tables["grf"]
         grf = {s: gt[:, [6 * i + 0, 6 * i + 1, 6 * i + 3]] for i, s in enumerate(_SIDES)}
@@ -464,7 +482,8 @@ class Solution:
             return cls(time=time, coordinate_names=coords, muscle_names=muscles, actuator_names=actuators,
                        q=st[:, :nq], qdot=st[:, nq:2 * nq], qddot=tables["accelerations"],
                        activation=st[:, 2 * nq:2 * nq + nm], excitation=ct[:, :nm],
-                       actuator_controls=ct[:, nm:], grf=grf, coordinate_joints=joints, **scalars)
+                       actuator_controls=ct[:, nm:], grf=grf, coordinate_joints=joints,
+                       tendon_force=tables.get("tendon"), **scalars)
         except ValueError as exc:
             raise DataError(f"{directory}: inconsistent solution files ({exc})") from None
 

@@ -37,11 +37,12 @@ def _model(desc_json: str, tendon: str) -> GaitModel:
     return GaitModel(ModelDescription.from_dict(json.loads(desc_json)), tendon=tendon)
 
 
-def gait_model(desc: ModelDescription | GaitModel) -> GaitModel:
-    """A GaitModel for a description (cached by content: building one costs ~0.1 s)."""
+def gait_model(desc: ModelDescription | GaitModel, tendon: str = "rigid") -> GaitModel:
+    """A GaitModel for a description (cached by content: building one costs ~0.1 s); ``tendon``:
+    ``"rigid"`` or ``"compliant"`` (ignored when ``desc`` is already a GaitModel)."""
     if isinstance(desc, GaitModel):
         return desc
-    return _model(json.dumps(desc.to_dict(), sort_keys=True), "rigid")
+    return _model(json.dumps(desc.to_dict(), sort_keys=True), tendon)
 
 
 _problems: "OrderedDict[tuple, GaitProblem]" = OrderedDict()
