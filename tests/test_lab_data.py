@@ -122,6 +122,32 @@ def test_imported_ik_reports_what_the_model_cannot_use(tmp_path):
     assert any("lumbar_extension" in n for n in imported.notes)
 
 
+@needs_falisse
+def test_strength_preset_keeps_the_preset_forces_scaled_by_mass(tmp_path, capsys):
+    """--strength preset: every F_iso is the preset's × (m/m₀)^(2/3) (what a ScaleTool-scaled OpenSim model
+    keeps, up to the mass rule); the default (Handsfield volumes) gives other forces; a bad name is one line."""
+    from gaitioc.model import load_preset
+
+    args = ["prepare", "--ik", FALISSE / "IK_gait_14.mot", "--grf", FALISSE / "GRF_gait_14.mot",
+            "--external-loads", FALISSE / "External_Loads_gait_14.xml", "--no-refit-paths"]
+    code, err = _cli(capsys, *args, "--strength", "preset", "--out", tmp_path / "preset")
+    assert code == 0, err
+    task = json.loads((tmp_path / "preset" / "task.json").read_text())
+    assert task["strength"] == "preset"
+    scaled = json.loads((tmp_path / "preset" / "model.json").read_text())
+    base = load_preset("gait12dof18musc")
+    factor = (scaled["anthropometry"]["mass"] / base.anthropometry.mass) ** (2.0 / 3.0)
+    forces = {m["name"]: m["max_isometric_force"] for m in scaled["muscles"]}
+    for m in base.muscles:
+        assert forces[m.name] == pytest.approx(m.max_isometric_force * factor, rel=1e-12)
+    code, err = _cli(capsys, *args, "--out", tmp_path / "handsfield")
+    assert code == 0, err
+    handsfield = json.loads((tmp_path / "handsfield" / "model.json").read_text())
+    other = {m["name"]: m["max_isometric_force"] for m in handsfield["muscles"]}
+    assert abs(other["tib_ant_r"] / forces["tib_ant_r"] - 1) > 0.5
+    _assert_refused(capsys, tmp_path / "bad", "--strength must be one of handsfield, preset", *args, "--strength", "strong")
+
+
 def test_malformed_ik_inputs_are_refused(tmp_path, capsys):
     from gaitioc.model import load_preset
 

@@ -382,6 +382,10 @@ def prepare_cmd(out: Path = OutOpt,
                 refit_paths: bool = typer.Option(True, "--refit-paths/--no-refit-paths",
                                                  help="Refit the polynomial muscle paths to the scaled geometry "
                                                       "(~15 s; without it their coefficients are scaled)."),
+                strength: str = typer.Option("handsfield", "--strength",
+                                             help="Muscle strength of the scaled model: handsfield (per-muscle "
+                                                  "volumes from mass × height) | preset (the preset's forces × "
+                                                  "(m/m₀)^(2/3), as a ScaleTool-scaled OpenSim model keeps them)."),
                 overwrite: bool = typer.Option(False, "--overwrite", help="Replace an existing output folder.")) -> None:
     """Turn a lab recording into a reference folder for gaitioc track / ioc (thesis Fig. 4.9)."""
     from gaitioc.data.marker_names import read_marker_map
@@ -389,7 +393,7 @@ def prepare_cmd(out: Path = OutOpt,
 
     options = PrepareOptions(mass=mass, height=height, leg_length=leg_length, preset=preset, vertical=vertical,
                              forward=forward, treadmill=treadmill, speed=speed, threshold=threshold,
-                             emg_map=_mapping(emg_map, "--emg-map"), name=name, refit_paths=refit_paths,
+                             emg_map=_mapping(emg_map, "--emg-map"), name=name, refit_paths=refit_paths, strength=strength,
                              marker_map=read_marker_map(marker_map) if marker_map else {})
     task = prepare(out, markers, grf, options, static_file=static, emg_file=emg, ik_file=ik,
                    external_loads=external_loads, overwrite=overwrite, progress=typer.echo)

@@ -33,6 +33,7 @@ def _reference(params: dict, folder: Path) -> Path:
     options = PrepareOptions(mass=float(params["mass"]), height=params.get("height"),
                              leg_length=params.get("leg_length"), preset=params.get("preset", PrepareOptions.preset),
                              speed=params.get("speed"), refit_paths=bool(params.get("refit_paths", True)),
+                             strength=params.get("strength", PrepareOptions.strength),
                              name=f"{params.get('subject')}/{params.get('condition')}")
     prepare(ref, Path(params["trc"]) if params.get("trc") else None, Path(params["grf"]) if params.get("grf") else None,
             options, external_loads=Path(params["external_loads"]) if params.get("external_loads") else None,

@@ -33,7 +33,7 @@ Format (TOML; paths relative to the plan file's folder)::
 
 Job parameters (:data:`PARAMETERS`): preset, description (a model description JSON), nodes,
 scheme, init, tunable, method, max_updates, learning_rate, momentum, population, workers (inner
-solve processes per job; 0 = in the job's process), seed, report, refit_paths. Add an entry there
+solve processes per job; 0 = in the job's process), seed, report, refit_paths, strength. Add an entry there
 when a job function needs a new one: an unknown key anywhere is an error, so typos do not pass
 silently.
 
@@ -217,7 +217,7 @@ PARAMETERS: dict[str, Callable] = {
     "scheme": _choice("trapezoidal", "hermite-simpson"), "init": _numbers, "tunable": _names,
     "method": _choice("arioc", "ga"), "max_updates": _count, "learning_rate": _positive,
     "momentum": _fraction, "population": _count, "workers": _non_negative, "seed": _integer, "report": _boolean,
-    "refit_paths": _boolean,
+    "refit_paths": _boolean, "strength": _choice("handsfield", "preset"),
 }
 SUBJECT_KEYS: dict[str, Callable] = {"name": _name, "mass": _positive, "height": _positive,
                                      "leg_length": _positive, "static": _file}

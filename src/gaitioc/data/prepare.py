@@ -48,7 +48,7 @@ from gaitioc.io.outputs import check_output, replace_folder
 from gaitioc.io.storage import write_table
 from gaitioc.model import load_preset
 from gaitioc.model.markers import default_marker_set
-from gaitioc.model.scaling import scale
+from gaitioc.model.scaling import STRENGTH_METHODS, scale
 from gaitioc.opensim_backend.pathfit import fit_paths
 from gaitioc.units import STANDARD_GRAVITY, dimensionless_speed, dimensionless_stride_time
 
@@ -78,6 +78,9 @@ class PrepareOptions:
     emg_map: Mapping[str, str] = field(default_factory=dict)
     marker_map: Mapping[str, str] = field(default_factory=dict)
     refit_paths: bool = True
+    #: Muscle strength of the scaled model: "handsfield" (per-muscle volumes) or "preset" (the preset's
+    #: forces × (m/m₀)^(2/3)); see gaitioc.model.scaling.
+    strength: str = "handsfield"
     name: Optional[str] = None
 
 
@@ -270,6 +273,8 @@ def prepare(out: Path, markers_file: Optional[Path], grf_file: Optional[Path], o
     """
     out = Path(out)
     check_output(out, replace=overwrite)
+    if options.strength not in STRENGTH_METHODS:
+        raise DataError(f"--strength must be one of {', '.join(STRENGTH_METHODS)}, got '{options.strength}'")
     if markers_file is None:
         if ik_file is None:
             raise DataError("give a marker file (--trc), or an OpenSim IK result (--ik) with its GRF (--grf)")
@@ -354,7 +359,7 @@ def _prepare_into(folder: Path, markers_file: Path, grf_file: Optional[Path], op
         "mass": float(a.mass), "height": float(a.height), "leg_length": float(a.leg_length), "mass_from_grf": grf_mass,
         "dimensionless_speed": dimensionless_speed(speed, a.leg_length),
         "dimensionless_stride_time": dimensionless_stride_time(stride_time, a.leg_length),
-        "subject": options.name or markers_file.stem, "model": desc.name, "preset": options.preset,
+        "subject": options.name or markers_file.stem, "model": desc.name, "preset": options.preset, "strength": options.strength,
         "lab_frame": frame, "foot_assignment": feet.info,
         "ik": {"source": str(ik_file) if ik_file else "markers",
                "rms_error_m": {"mean": float(np.mean(ik.rms_error)), "max": float(np.max(ik.rms_error))},
@@ -436,12 +441,13 @@ def _subject_model(options: PrepareOptions, static_file, frame, say):
         static = apply_frame(static, frame)
         _check_marker_units(static)
         say("scaling the model to the static trial ...")
-        cal = calibrate(base, static, options.mass, options.height, refit_paths=refit)
+        cal = calibrate(base, static, options.mass, options.height, refit_paths=refit, strength=options.strength)
         return cal.description, cal.marker_set, cal.summary()
     if options.height is None:
         raise DataError("give --height (or a --static trial with a head marker) to scale the model")
     say("scaling the model to mass and height ...")
-    desc = scale(base, mass=options.mass, height=options.height, leg_length=options.leg_length, refit_paths=refit)
+    desc = scale(base, mass=options.mass, height=options.height, leg_length=options.leg_length, refit_paths=refit,
+                 strength=options.strength)
     return desc, default_marker_set(desc), None
 
 
@@ -518,7 +524,7 @@ def _prepare_from_ik(folder: Path, ik_file: Path, grf_file: Path, options: Prepa
         say(f"height {height:.2f} m estimated from the pelvis height in the IK (give --height to set it)")
     say("scaling the model to mass and height ...")
     desc = scale(base, mass=mass, height=height, leg_length=leg,
-                 refit_paths=fit_paths if options.refit_paths else None)
+                 refit_paths=fit_paths if options.refit_paths else None, strength=options.strength)
     _write_reference(folder, stride_time, coords, coords_sd, desc, grf, grf_sd)
     write_table(folder / "ik.sto", ik.time, ik.coordinate_names,
                 np.column_stack([np.degrees(ik.q[:, j]) if desc.coordinate(n).kind == "rotational" else ik.q[:, j]
@@ -536,7 +542,7 @@ def _prepare_from_ik(folder: Path, ik_file: Path, grf_file: Path, options: Prepa
         "height_source": height_source,
         "dimensionless_speed": dimensionless_speed(speed, a.leg_length),
         "dimensionless_stride_time": dimensionless_stride_time(stride_time, a.leg_length),
-        "subject": options.name or ik_file.stem, "model": desc.name, "preset": options.preset,
+        "subject": options.name or ik_file.stem, "model": desc.name, "preset": options.preset, "strength": options.strength,
         "lab_frame": frame, "foot_assignment": feet.info,
         "ik": {"source": str(ik_file), "rms_error_m": None, "marker_rms_m": {},
                "dropped_out_of_plane": imported.out_of_plane, "unusable_columns": imported.unusable,

@@ -164,8 +164,10 @@ def _model_hip(desc: ModelDescription, side: str) -> tuple[float, float]:
 
 
 def calibrate(desc: ModelDescription, static: Markers, mass: float, height: Optional[float] = None,
-              refit_paths: Optional[Callable[[ModelDescription], ModelDescription]] = None) -> StaticCalibration:
-    """Scale ``desc`` to the subject standing in ``static`` (model frame) and place its markers.
+              refit_paths: Optional[Callable[[ModelDescription], ModelDescription]] = None,
+              strength: str = "handsfield") -> StaticCalibration:
+    """Scale ``desc`` to the subject standing in ``static`` (model frame) and place its markers;
+    ``strength`` as in :func:`gaitioc.model.scaling.scale`.
 
     ``height`` (m) defaults to the ``Top.Head`` marker's height above the floor (y = 0).
     """
@@ -181,7 +183,7 @@ def calibrate(desc: ModelDescription, static: Markers, mass: float, height: Opti
     base = desc.anthropometry
     factors, measured = segment_factors(desc, pose, height / base.height)
     scaled = scale(desc, mass=mass, height=height, segment_factors=factors, refit_paths=refit_paths,
-                   name=f"{desc.name}_subject")
+                   strength=strength, name=f"{desc.name}_subject")
     scaled.anthropometry = Anthropometry(mass=float(mass), height=float(height),
                                          leg_length=standing_leg_length(scaled))
     ms = default_marker_set(scaled)
