@@ -139,6 +139,28 @@ def test_arioc_on_measured_gait_does_not_drift_every_weight_to_its_bound(subject
     assert not np.all(final <= 0.1 + 1e-9), final
 
 
+@needs_subject01
+def test_the_reference_holds_its_trunk_as_predictions_must(subject01_setup):
+    """J_t charges the lumbar actuator with eq. 4.13's torso effort, as J_inner does, so its trunk torque
+    stays near zero and a prediction started from it at ω = 1 converges below the reference's own
+    J_inner. Without it J_t held the trunk with ±80 N·m, which J_inner charges ~3·10⁷, and the prediction
+    from there stopped at the acceptable level in a crouched gait (J_inner 2.6; docs/ioc_real.md §9)."""
+    from gaitioc.ioc.inner import solve_job
+    from gaitioc.ocp.evaluate import evaluate
+    from gaitioc.ocp.problem import Guess
+    from gaitioc.ocp.solve import gait_model, gait_problem
+
+    setup = subject01_setup
+    ref = setup.reference
+    strength = np.array([a.optimal_force for a in setup.model.actuators])
+    assert np.sqrt(np.mean((ref.actuator_controls * strength) ** 2)) < 1.0
+    pred, attempts = solve_job(setup, "predict", [1.0] * 4, None)
+    assert attempts == 1 and pred.status == "Solve_Succeeded", pred.status
+    weights = setup.weights([1.0] * 4)
+    problem = gait_problem(gait_model(setup.model), setup.task, setup.inner_terms, setup.transcription)
+    assert pred.objective < evaluate(problem, weights, Guess.from_solution(ref))["objective"]
+
+
 class _Costs:
     def __init__(self, values):
         self.cost_vector = dict(zip(("effort",) + NAMES, values))

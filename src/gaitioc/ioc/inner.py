@@ -29,6 +29,18 @@ from gaitioc.ocp.terms import FIXED, J_T, TRACKING, TUNABLE
 #: Terms of eq. 4.1 tuned by default (ω_1..ω_4); effort and passive stay at weight 1.
 DEFAULT_TUNABLE = TUNABLE
 J_T_TERMS = J_T
+
+
+def j_t_terms(model) -> tuple[str, ...]:
+    """J_t's terms (eq. 4.11) for ``model`` (a description or GaitModel). With a lumbar actuator, eq. 4.13's
+    torso effort too, at the inner problem's fixed weight: a reference that held its trunk with an
+    uncharged actuator (±80 N·m on subject01) would start every prediction from a point J_inner
+    charges ~10⁷, where IPOPT wanders off to a crouched local optimum (docs/ioc_real.md §9)."""
+    desc = getattr(model, "desc", model)
+    lumbar = bool(desc.actuators_with_role("lumbar"))
+    return J_T_TERMS + (("torso_effort",) if lumbar else ())
+
+
 #: IPOPT iterations of one inner solve: a warm-started solve needs 30–100; one far beyond is stuck.
 INNER_MAX_ITERATIONS = 1000
 #: IPOPT's status at full tolerance; the adaptive reference Ĵ_t is re-solved from an acceptable-level stop.
@@ -102,10 +114,11 @@ def make_consistent(model: ModelDescription, task: GaitTask, reference: Referenc
     full tolerance when IPOPT first stops at its acceptable level."""
     from gaitioc.ocp.solve import track
 
-    weights = {n: 1.0 for n in J_T_TERMS}
-    sol = track(model, task, weights, reference, guess=guess, terms=J_T_TERMS, transcription=transcription)
+    terms = j_t_terms(model)
+    weights = {n: 1.0 for n in terms}
+    sol = track(model, task, weights, reference, guess=guess, terms=terms, transcription=transcription)
     if sol.success and sol.status != FULL_TOLERANCE:
-        again = track(model, task, weights, reference, guess=sol, terms=J_T_TERMS, transcription=transcription,
+        again = track(model, task, weights, reference, guess=sol, terms=terms, transcription=transcription,
                       ipopt=NO_ACCEPTABLE_STOP)
         sol = again if again.success else sol
     return sol
