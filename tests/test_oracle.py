@@ -118,6 +118,22 @@ def test_all_generalised_forces(case, evaluated):
     assert_rel(ours(model.generalised_forces, q, qdot, a, e_act), ref["generalized_force_all"], 1e-7, 1e-7)
 
 
+def test_forward_dynamics_matches_realize_acceleration(case):
+    """Our explicit dynamics (q̈, ȧ) against OpenSim's realizeAcceleration at loaded-foot states with gait-like
+    speeds (q̇ ×5: up to ≈ 15 rad/s, the contact spheres sliding and penetrating) and random excitations."""
+    desc, model, osim = case
+    q, qdot, _qdd, a = random_states(desc, N_STATES, seed=11)
+    qdot = 5.0 * qdot
+    e = np.random.default_rng(12).uniform(0.0, 1.0, a.shape)
+    ref = client.forward_dynamics(osim, model.coordinate_names, model.muscle_names, q, qdot, a, e)
+    x = np.hstack([q, qdot, a])
+    u = np.hstack([e, np.zeros((N_STATES, model.n_actuators))])
+    xdot = ours(model.explicit, x, u)
+    assert np.abs(ref["qddot"]).max() > 100.0  # the contacts make the accelerations large
+    assert_rel(xdot[:, model.nq: 2 * model.nq], ref["qddot"], 1e-8, 1e-8)
+    assert_rel(xdot[:, 2 * model.nq:], ref["activation_dot"], 1e-9, 1e-12)
+
+
 def test_gastrocnemius_crosses_the_knee(case):
     desc, model, _ = case
     i = model.muscle_names.index("gastroc_r")

@@ -149,6 +149,18 @@ def actuator_forces(osim: str | Path, coordinates: Sequence[str], actuators: Seq
     return out["generalized_force"]
 
 
+def forward_dynamics(osim: str | Path, coordinates: Sequence[str], muscles: Sequence[str], q, qdot, activation,
+                     excitation=None, timeout: float = DEFAULT_TIMEOUT) -> dict[str, np.ndarray]:
+    """OpenSim's own forward dynamics (``realizeAcceleration``) at n samples: ``qddot`` (n, nq) and, where
+    ``excitation`` (n, nm) is given, the muscles' ``activation_dot`` (n, nm); torque actuators at zero control."""
+    q = np.atleast_2d(np.asarray(q, dtype=float))
+    n = q.shape[0]
+    return call("forward_dynamics", timeout=timeout, osim=str(osim), coordinates=list(coordinates),
+                muscles=list(muscles), q=q, qdot=np.atleast_2d(np.asarray(qdot, dtype=float)),
+                activation=np.asarray(activation, dtype=float).reshape(n, len(muscles)),
+                excitation=None if excitation is None else np.asarray(excitation, dtype=float).reshape(n, len(muscles)))
+
+
 # -- OpenSim Moco baseline ---------------------------------------------------------------------
 MOCO_TIMEOUT = 3600.0
 

@@ -20,6 +20,8 @@ Tasks (see :mod:`gaitioc.opensim_backend.client` for the calling side):
 ``moco_guess_from_arrays`` {osim, path, time, coordinates, q, qdot, muscles, activation, excitation}
                   -> {"path", "columns"} (a states .sto usable as a Moco guess)
 ``actuator_forces`` {osim, coordinates, actuators, q, qdot, actuation} -> {"generalized_force" (n, n_act, nq)}
+``forward_dynamics`` {osim, coordinates, muscles, q, qdot, activation, excitation} -> {"qddot" (n, nq),
+                  "activation_dot" (n, nm)} (``Model.realizeAcceleration``, OpenSim's own forward dynamics)
 ``metabolics``   {osim, coordinates, muscles, q, qdot, activation, excitation, muscle_masses,
                   ratio_slow_twitch} -> {"rate" (n, nm), "total", ...} (Bhargava2004SmoothedMuscleMetabolics)
 
@@ -433,6 +435,37 @@ def task_metabolics(osim_path, coordinates, muscles, q, qdot, activation, excita
     return out
 
 
+def task_forward_dynamics(osim_path, coordinates, muscles, q, qdot, activation, excitation=None):
+    """OpenSim's forward dynamics at n samples: every force of the model acting (muscles at the given
+    activations, torque actuators at zero control), ``realizeAcceleration``; returns ``qddot`` (n, nq) and
+    ``activation_dot`` (n, nm; the muscles' activation derivatives at ``excitation``, NaN without it)."""
+    nq, nm = len(coordinates), len(muscles)
+    q, qdot, activation = _arr(q, "q", nq), _arr(qdot, "qdot", nq), _arr(activation, "activation", nm)
+    n = q.shape[0]
+    excitation = None if excitation is None else _arr(excitation, "excitation", nm)
+    if not (qdot.shape[0] == activation.shape[0] == n) or (excitation is not None and excitation.shape[0] != n):
+        raise ValueError("q, qdot, activation and excitation must have the same number of samples")
+    wm = _Model(osim_path, coordinates, muscles)
+    model, s = wm.model, wm.state
+    n_controls = model.getNumControls()
+    out = {"qddot": np.zeros((n, nq)), "activation_dot": np.full((n, nm), np.nan)}
+    for k in range(n):
+        wm.set_qu(q[k], qdot[k])
+        for mus, a in zip(wm.muscles, activation[k]):
+            mus.setActivation(s, float(a))
+        model.realizeVelocity(s)
+        controls = osim.Vector(n_controls, 0.0)
+        if excitation is not None:
+            for mus, e in zip(wm.muscles, excitation[k]):
+                mus.setControls(osim.Vector(1, float(e)), controls)
+        model.setControls(s, controls)
+        model.realizeAcceleration(s)
+        out["qddot"][k] = wm.from_u(s.getUDot())
+        if excitation is not None:
+            out["activation_dot"][k] = [mus.getStateVariableDerivativeValue(s, "activation") for mus in wm.muscles]
+    return out
+
+
 TASKS = {
     "load_states": task_load_states,
     "export": task_export,
@@ -444,6 +477,7 @@ TASKS = {
     "moco_guess_from_arrays": task_moco_guess_from_arrays,
     "metabolics": task_metabolics,
     "actuator_forces": task_actuator_forces,
+    "forward_dynamics": task_forward_dynamics,
 }
 
 
