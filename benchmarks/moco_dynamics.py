@@ -1,6 +1,7 @@
 """Our dynamics against OpenSim's at the points of saved Moco iterates; prints JSON.
 
     python benchmarks/moco_dynamics.py /tmp/moco_bench/moco_from_ours_moco_scale_50.json [more.json ...]
+    python benchmarks/moco_dynamics.py --moco-zero-iterations ...   # also Moco's own violation (≈ 20 CPU s a file)
 
 Each file is a ``bench_predict.py --compare`` save (key ``trajectory``: time, q, qdot, activation, excitation,
 our coordinate and muscle order; gait11dof18musc). At every point the exported .osim is evaluated in the
@@ -9,12 +10,26 @@ forces, the generalised force of all of them (gravity excluded), and the forward
 ``realizeAcceleration``; ours: the q̈ that zeroes our implicit residual) and activation derivatives. Then the
 trajectory's trapezoidal defects are computed with each model's q̈ and ȧ: Moco's own constraints are the
 OpenSim ones, so these say whether its iterate satisfies OpenSim's dynamics; ``missing_generalised_force`` is
-M(q)·(defect/h), the generalised force that would have to be added over an interval to close it. Runs in seconds (no solve).
+M(q)·(defect/h), the generalised force that would have to be added over an interval to close it. Runs in
+seconds (no solve).
+
+``--moco-zero-iterations`` also hands each trajectory to Moco as its guess (same problem as the bench's:
+trapezoidal, 50 intervals, effort weight 10, one thread) with ``max_iterations`` 0 and an ``ipopt.opt`` in
+Moco's working directory that turns off IPOPT's push of the initial point into the bounds (``bound_push``,
+``bound_frac`` 1e-14; with the default 0.01 the activations near their 0.01 bound move and the point is
+another one), and reads IPOPT's iteration-0 report from the worker's output: Moco's objective and its
+unscaled constraint violation at exactly that point, and the L2 norm over the mesh of each speed defect.
 """
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import pickle
+import re
+import resource
+import subprocess
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -24,6 +39,8 @@ import numpy as np
 from gaitioc.model import load_preset
 from gaitioc.ocp.evaluate import accelerations_from_dynamics
 from gaitioc.ocp.solve import gait_model
+
+SPEED, HALF_STRIDE = 1.2, 0.5  # m/s, s: bench_predict.py's walking task
 
 
 def _ours(fn, *args) -> np.ndarray:
@@ -89,7 +106,34 @@ def compare(model, osim: Path, traj: dict) -> dict:
     return out
 
 
-def main(paths) -> dict:
+def moco_at(model, osim: Path, traj: dict, tmp: Path) -> dict:
+    """Moco's objective, constraint violation and speed-defect L2 norms at ``traj`` (zero IPOPT iterations)."""
+    from gaitioc.opensim_backend import client
+
+    out_dir = tmp / "moco0"
+    out_dir.mkdir(exist_ok=True)
+    (out_dir / "ipopt.opt").write_text("bound_push 1e-14\nbound_frac 1e-14\n")
+    sto = tmp / "guess.sto"
+    client.moco_guess_from_arrays(str(osim), str(sto), traj["time"], model.coordinate_names, np.asarray(traj["q"]),
+                                  np.asarray(traj["qdot"]), model.muscle_names, np.asarray(traj["activation"]),
+                                  excitation=np.asarray(traj["excitation"]))
+    req = {"task": "moco_predict", "effort_weight": 10.0,
+           **client._moco_common(osim, SPEED, HALF_STRIDE, len(traj["time"]) - 1, out_dir, 0, 1e-4, None, "trapezoidal", True,
+                                 sto, model.coordinate_names, 2, 0)}
+    (tmp / "in.pkl").write_bytes(pickle.dumps(req))
+    proc = subprocess.run([sys.executable, "-P", "-m", "gaitioc.opensim_backend.worker", str(tmp / "in.pkl"),
+                           str(tmp / "out.pkl")], capture_output=True, text=True, env=client._env(), timeout=1800)
+    log = proc.stdout
+    if proc.returncode != 0 or "bound_push = 1e-14" not in " ".join(log.split()):
+        raise RuntimeError(f"Moco's zero-iteration evaluation failed or ignored ipopt.opt: {proc.stderr[-500:]}")
+    unscaled = {k: float(re.search(rf"^{k}\.+:\s+\S+\s+(\S+)", log, re.M).group(1))
+                for k in ("Objective", "Constraint violation", "Dual infeasibility")}
+    l2 = {m.group(1): float(m.group(2)) for m in re.finditer(r"^/jointset/\S+/(\w+)/speed\s+(\S+)", log, re.M)}
+    return {"objective": unscaled["Objective"], "constraint_violation": unscaled["Constraint violation"],
+            "dual_infeasibility": unscaled["Dual infeasibility"], "speed_defect_l2": l2}
+
+
+def main(paths, moco_zero_iterations: bool = False) -> dict:
     desc = load_preset("gait11dof18musc")
     model = gait_model(desc)
     c0, w0 = time.process_time(), time.perf_counter()
@@ -100,9 +144,20 @@ def main(paths) -> dict:
         osim = client.export_osim(desc, Path(tmp) / "model.osim")
         for p in paths:
             d = json.loads(Path(p).read_text())
-            res[Path(p).name] = {"moco_status": d.get("status"), "moco_iterations": d.get("iterations"),
-                                 **compare(model, osim, d["trajectory"])}
+            r = res[Path(p).name] = {"moco_status": d.get("status"), "moco_iterations": d.get("iterations"),
+                                     "moco_objective_saved": d.get("objective"), **compare(model, osim, d["trajectory"])}
+            if moco_zero_iterations:
+                r["moco_at_this_point"] = moco_at(model, osim, d["trajectory"], Path(tmp))
+                h = np.diff(np.asarray(d["trajectory"]["time"]))[:, None]
+                tr = {k: np.asarray(v, float) for k, v in d["trajectory"].items()}
+                qdd = accelerations_from_dynamics(model, tr["q"], tr["qdot"], tr["activation"])
+                dqd = tr["qdot"][1:] - tr["qdot"][:-1] - h / 2 * (qdd[1:] + qdd[:-1])
+                r["speed_defect_l2_ours"] = {c: float(f"{v:.3g}") for c, v in zip(model.coordinate_names,
+                                                                                   np.linalg.norm(dqd, axis=0))}
     res["cpu_s_this_process"] = round(time.process_time() - c0, 2)
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    res["cpu_s_workers"] = round(ru.ru_utime + ru.ru_stime, 2)
+    res["load_1min"] = round(os.getloadavg()[0], 2)
     res["wall_s"] = round(time.perf_counter() - w0, 2)
     return res
 
@@ -110,4 +165,6 @@ def main(paths) -> dict:
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("paths", nargs="+")
-    print(json.dumps(main(ap.parse_args().paths), indent=1, ensure_ascii=False))
+    ap.add_argument("--moco-zero-iterations", action="store_true")
+    args = ap.parse_args()
+    print(json.dumps(main(args.paths, args.moco_zero_iterations), indent=1, ensure_ascii=False))
