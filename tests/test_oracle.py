@@ -118,20 +118,23 @@ def test_all_generalised_forces(case, evaluated):
     assert_rel(ours(model.generalised_forces, q, qdot, a, e_act), ref["generalized_force_all"], 1e-7, 1e-7)
 
 
-def test_forward_dynamics_matches_realize_acceleration(case):
-    """Our explicit dynamics (q̈, ȧ) against OpenSim's realizeAcceleration at loaded-foot states with gait-like
-    speeds (q̇ ×5: up to ≈ 15 rad/s, the contact spheres sliding and penetrating) and random excitations."""
-    desc, model, osim = case
-    q, qdot, _qdd, a = random_states(desc, N_STATES, seed=11)
-    qdot = 5.0 * qdot
-    e = np.random.default_rng(12).uniform(0.0, 1.0, a.shape)
+def test_forward_dynamics_matches_realize_acceleration_along_a_gait(tmp_path, walk_model, walk_solution):
+    """Our explicit dynamics (q̈, ȧ) against OpenSim's realizeAcceleration at the 16 points of a predicted gait
+    (feet loaded in stance, heel strike and push-off) and at the same points with q̇ perturbed by 1 rad/s
+    and random activations and excitations, like an unconverged iterate (e.g. Moco's, docs/benchmarks.md)."""
+    model = GaitModel(walk_model)
+    osim = client.export_osim(walk_model, tmp_path / "model.osim")
+    sol = walk_solution
+    rng = np.random.default_rng(11)
+    q = np.vstack([sol.q, sol.q])
+    qdot = np.vstack([sol.qdot, sol.qdot + rng.normal(0.0, 1.0, sol.qdot.shape)])
+    a = np.vstack([sol.activation, rng.uniform(0.01, 1.0, sol.activation.shape)])
+    e = np.vstack([sol.excitation, rng.uniform(0.0, 1.0, sol.excitation.shape)])
     ref = client.forward_dynamics(osim, model.coordinate_names, model.muscle_names, q, qdot, a, e)
-    x = np.hstack([q, qdot, a])
-    u = np.hstack([e, np.zeros((N_STATES, model.n_actuators))])
-    xdot = ours(model.explicit, x, u)
-    assert np.abs(ref["qddot"]).max() > 100.0  # the contacts make the accelerations large
-    assert_rel(xdot[:, model.nq: 2 * model.nq], ref["qddot"], 1e-8, 1e-8)
-    assert_rel(xdot[:, 2 * model.nq:], ref["activation_dot"], 1e-9, 1e-12)
+    xdot = ours(model.explicit, np.hstack([q, qdot, a]), np.hstack([e, np.zeros((len(q), model.n_actuators))]))
+    assert np.abs(ref["qddot"]).max() > 100.0  # the contacts make some accelerations large
+    assert_rel(xdot[:, model.nq: 2 * model.nq], ref["qddot"], 1e-9, 1e-9)
+    assert_rel(xdot[:, 2 * model.nq:], ref["activation_dot"], 1e-12, 1e-12)
 
 
 def test_gastrocnemius_crosses_the_knee(case):
