@@ -125,6 +125,20 @@ class _Model:
                 uv.set(int(i), float(v))
             s.setU(uv)
 
+    def set_muscle_state(self, q, u, activation, excitation=None) -> None:
+        """q, u, the muscles' activations and (optionally) excitations in the state and the model's
+        controls (every other control 0), realized to velocity; the caller realizes further."""
+        s, model = self.state, self.model
+        self.set_qu(q, u)
+        for mus, a in zip(self.muscles, activation):
+            mus.setActivation(s, float(a))
+        model.realizeVelocity(s)
+        controls = osim.Vector(model.getNumControls(), 0.0)
+        if excitation is not None:
+            for mus, e in zip(self.muscles, excitation):
+                mus.setControls(osim.Vector(1, float(e)), controls)
+        model.setControls(s, controls)
+
     def zero_state(self):
         s = self.state
         s.setQ(osim.Vector(s.getNQ(), 0.0))
@@ -411,16 +425,8 @@ def task_metabolics(osim_path, coordinates, muscles, q, qdot, activation, excita
     out.update(rate=np.zeros((n, nm)), control=np.zeros((n, nm)), activation=np.zeros((n, nm)),
                muscle_mass=masses)
     mass_total = model.getTotalMass(s)
-    n_controls = model.getNumControls()
     for k in range(n):
-        wm.set_qu(q[k], qdot[k])
-        for mus, a in zip(wm.muscles, activation[k]):
-            mus.setActivation(s, float(a))
-        model.realizeVelocity(s)
-        controls = osim.Vector(n_controls, 0.0)
-        for mus, e in zip(wm.muscles, excitation[k]):
-            mus.setControls(osim.Vector(1, float(e)), controls)
-        model.setControls(s, controls)
+        wm.set_muscle_state(q[k], qdot[k], activation[k], excitation[k])
         model.realizeDynamics(s)
         for j, (mus, path) in enumerate(zip(wm.muscles, paths)):
             out["rate"][k, j] = met.getMuscleMetabolicRate(s, path)
@@ -447,18 +453,9 @@ def task_forward_dynamics(osim_path, coordinates, muscles, q, qdot, activation, 
         raise ValueError("q, qdot, activation and excitation must have the same number of samples")
     wm = _Model(osim_path, coordinates, muscles)
     model, s = wm.model, wm.state
-    n_controls = model.getNumControls()
     out = {"qddot": np.zeros((n, nq)), "activation_dot": np.full((n, nm), np.nan)}
     for k in range(n):
-        wm.set_qu(q[k], qdot[k])
-        for mus, a in zip(wm.muscles, activation[k]):
-            mus.setActivation(s, float(a))
-        model.realizeVelocity(s)
-        controls = osim.Vector(n_controls, 0.0)
-        if excitation is not None:
-            for mus, e in zip(wm.muscles, excitation[k]):
-                mus.setControls(osim.Vector(1, float(e)), controls)
-        model.setControls(s, controls)
+        wm.set_muscle_state(q[k], qdot[k], activation[k], None if excitation is None else excitation[k])
         model.realizeAcceleration(s)
         out["qddot"][k] = wm.from_u(s.getUDot())
         if excitation is not None:
