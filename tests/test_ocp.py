@@ -20,6 +20,7 @@ from gaitioc.ocp.reference import Reference
 from gaitioc.ocp.solve import gait_model, predict, track
 from gaitioc.ocp.task import GaitTask, Transcription
 from gaitioc.units import G
+from resimulation import interval_ends
 
 WEIGHTS = {"effort": 1.0, "passive": 1.0, "torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
 TASK = GaitTask(speed=1.2, stride_time=1.0)
@@ -147,20 +148,9 @@ def test_each_mesh_interval_resimulates_within_tolerance(model, solution):
     a usable check at this mesh.
     """
     s = solution
-    f = model.explicit
-    jac = f.factory("explicit_jacobian", ["x", "u"], ["jac:xdot:x"])
-
-    def excitation(t):
-        return np.array([np.interp(t, s.time, s.excitation[:, j]) for j in range(model.nm)])
-
+    ends = interval_ends(model, s, np.hstack([s.q, s.qdot, s.activation]))
     rot = [i for i, c in enumerate(model.desc.coordinates) if c.kind == "rotational"]
-    worst = 0.0
-    for k in range(len(s.time) - 1):
-        x0 = np.concatenate([s.q[k], s.qdot[k], s.activation[k]])
-        sim = solve_ivp(lambda t, x: np.asarray(f(x, excitation(t))).ravel(), (s.time[k], s.time[k + 1]), x0,
-                        method="Radau", rtol=1e-8, atol=1e-10, jac=lambda t, x: np.asarray(jac(x, excitation(t))))
-        assert sim.success
-        worst = max(worst, float(np.degrees(np.max(np.abs(sim.y[: model.nq, -1][rot] - s.q[k + 1, rot])))))
+    worst = float(np.degrees(np.max(np.abs(ends[:, rot] - s.q[1:, rot]))))
     assert worst < 5.0, f"worst one-interval re-simulation error {worst:.2f}°"
 
 

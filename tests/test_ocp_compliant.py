@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.integrate import solve_ivp
 
 from gaitioc.errors import GaitiocError
 from gaitioc.model import load_preset
@@ -22,6 +21,7 @@ from gaitioc.ocp.problem import GaitProblem, Guess
 from gaitioc.ocp.solution import Solution
 from gaitioc.ocp.solve import gait_model, gait_problem, predict
 from gaitioc.ocp.task import GaitTask
+from resimulation import interval_ends
 
 WEIGHTS = {"effort": 1.0, "passive": 1.0, "torso": 0.5, "com_acc": 0.5, "slide": 0.5, "stability": 0.5}
 TASK = GaitTask(speed=1.2, stride_time=1.0)
@@ -53,23 +53,10 @@ def test_each_mesh_interval_resimulates_with_the_explicit_tendon_ode(model, solu
     state at each interval's start: joint angles within 5° (as for rigid tendons, test_ocp) and
     normalised tendon forces within 0.1 at the interval's end."""
     s = solution
-    f = model.explicit
-    jac = f.factory("explicit_jacobian", ["x", "u"], ["jac:xdot:x"])
-
-    def excitation(t):
-        return np.array([np.interp(t, s.time, s.excitation[:, j]) for j in range(model.nm)])
-
+    ends = interval_ends(model, s, np.hstack([s.q, s.qdot, s.activation, s.tendon_force]))
     rot = [i for i, c in enumerate(model.desc.coordinates) if c.kind == "rotational"]
-    nq = model.nq
-    worst_q = worst_f = 0.0
-    for k in range(len(s.time) - 1):
-        x0 = np.concatenate([s.q[k], s.qdot[k], s.activation[k], s.tendon_force[k]])
-        sim = solve_ivp(lambda t, x: np.asarray(f(x, excitation(t))).ravel(), (s.time[k], s.time[k + 1]), x0,
-                        method="Radau", rtol=1e-8, atol=1e-10, jac=lambda t, x: np.asarray(jac(x, excitation(t))))
-        assert sim.success, sim.message
-        end = sim.y[:, -1]
-        worst_q = max(worst_q, float(np.degrees(np.max(np.abs(end[:nq][rot] - s.q[k + 1, rot])))))
-        worst_f = max(worst_f, float(np.max(np.abs(end[2 * nq + model.nm:] - s.tendon_force[k + 1]))))
+    worst_q = float(np.degrees(np.max(np.abs(ends[:, rot] - s.q[1:, rot]))))
+    worst_f = float(np.max(np.abs(ends[:, 2 * model.nq + model.nm:] - s.tendon_force[1:])))
     assert worst_q < 5.0, f"worst one-interval joint-angle error {worst_q:.2f}°"
     assert worst_f < 0.1, f"worst one-interval tendon-force error {worst_f:.3f} F_iso"
 
