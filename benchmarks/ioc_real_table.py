@@ -1,7 +1,8 @@
 """Issue 11: a Table 4.4-style comparison of IOC run folders on one measured reference.
 
 For each run folder (``gaitioc ioc --out RUN``): method, message, weights, DC evaluations, wall
-time, and RMSE / Pearson r of hip, knee, ankle, GRFx, GRFy of the prediction at the reported
+time, the errors of the first prediction (``RUN/first/predict``, the initial weights; AR-IOC and
+bilevel) and RMSE / Pearson r of hip, knee, ankle, GRFx, GRFy of the prediction at the reported
 weights — against the J_t reconstruction (``RUN/reference``, what the thesis compares with) and
 against the measured mean cycle (``RUN/measured``). AR-IOC reports the mean of its last updates,
 so its prediction is re-solved at those weights (warm started from its last prediction, or with
@@ -45,12 +46,21 @@ def evaluate(path: Path, resolve: bool = True, start: str = "last") -> dict:
     pred, attempts = solve_job(setup, "predict", weights, guess) if resolve else (guess, 0)
     bw = setup.body_mass * G
     measured, _ = measured_curves(path / "measured", bw)
-    return {"run": str(path), "method": result["method"], "message": result["message"],
-            "nodes": setup.transcription.nodes, "weights": dict(zip(setup.tunable, weights)),
-            "dc_evaluations": result["dc_evaluations"], "wall_time_s": result["wall_time_s"],
-            "start": start if resolve else "none (last/predict)", "predict_status": pred.status, "extra_dc": attempts,
-            "vs_jt": _rounded(gait_metrics(pred, setup.reference, setup.body_mass)),
-            "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured))}
+    row = {"run": str(path), "method": result["method"], "message": result["message"],
+           "nodes": setup.transcription.nodes, "weights": dict(zip(setup.tunable, weights)),
+           "dc_evaluations": result["dc_evaluations"], "wall_time_s": result["wall_time_s"],
+           "start": start if resolve else "none (last/predict)", "predict_status": pred.status, "extra_dc": attempts,
+           "vs_jt": _rounded(gait_metrics(pred, setup.reference, setup.body_mass)),
+           "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured))}
+    if not resolve and result["method"] == "arioc" and history:  # last/predict is the last update's, not the mean's
+        row["last_predict_weights"] = {n: round(history[-1]["weights"][n], 4) for n in setup.tunable}
+    if (path / "first" / "predict").is_dir():
+        first = folder.load_solution("first/predict")
+        row["initial"] = {"weights": {n: round(history[0]["weights"][n], 4) for n in setup.tunable},
+                          "predict_status": first.status,
+                          "vs_jt": _rounded(gait_metrics(first, setup.reference, setup.body_mass)),
+                          "vs_measured": _rounded(compare_curves(cycle_curves(first, bw), measured))}
+    return row
 
 
 def main() -> None:
