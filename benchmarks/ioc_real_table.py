@@ -4,7 +4,8 @@ For each run folder (``gaitioc ioc --out RUN``): method, message, weights, DC ev
 time, the errors of the first prediction (``RUN/first/predict``, the initial weights; AR-IOC and
 bilevel) and RMSE / Pearson r of hip, knee, ankle, GRFx, GRFy of the prediction at the reported
 weights — against the J_t reconstruction (``RUN/reference``, what the thesis compares with) and
-against the measured mean cycle (``RUN/measured``). AR-IOC reports the mean of its last updates,
+against the measured mean cycle (``RUN/measured``), and the J_t reconstruction's own errors against
+the measured mean (the floor of any fit to it). AR-IOC reports the mean of its last updates,
 so its prediction is re-solved at those weights (warm started from its last prediction, or with
 ``--start reference`` from the J_t reconstruction, as Alg. 2's solves start); a
 finished run without result.json is evaluated at its last checkpointed update. Ends with the
@@ -51,7 +52,8 @@ def evaluate(path: Path, resolve: bool = True, start: str = "last") -> dict:
            "dc_evaluations": result["dc_evaluations"], "wall_time_s": result["wall_time_s"],
            "start": start if resolve else "none (last/predict)", "predict_status": pred.status, "extra_dc": attempts,
            "vs_jt": _rounded(gait_metrics(pred, setup.reference, setup.body_mass)),
-           "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured))}
+           "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured)),
+           "jt_vs_measured": _rounded(compare_curves(cycle_curves(setup.reference, bw), measured))}
     if not resolve and result["method"] == "arioc" and history:  # last/predict is the last update's, not the mean's
         row["last_predict_weights"] = {n: round(history[-1]["weights"][n], 4) for n in setup.tunable}
     if (path / "first" / "predict").is_dir():
