@@ -8,7 +8,8 @@ against the measured mean cycle (``RUN/measured``), and the J_t reconstruction's
 the measured mean (the floor of any fit to it). AR-IOC reports the mean of its last updates,
 so its prediction is re-solved at those weights (warm started from its last prediction, or with
 ``--start reference`` from the J_t reconstruction, as Alg. 2's solves start); a
-finished run without result.json is evaluated at its last checkpointed update. Ends with the
+run without result.json, or resumed and cut before it wrote a new one, is evaluated at its last
+checkpointed update (bilevel: at its best evaluation). Ends with the
 Pearson r between the runs' weight vectors. JSON on stdout.
 
     python benchmarks/ioc_real_table.py RUN_A RUN_B ...
@@ -37,9 +38,13 @@ def evaluate(path: Path, resolve: bool = True, start: str = "last") -> dict:
     setup = folder.load_setup()
     result = json.loads((path / "result.json").read_text()) if (path / "result.json").is_file() else None
     history = folder.read_json("history.json")
+    if result is not None and len(history) > result.get("updates", len(history)):
+        result = None  # a resumed run cut before it finished: result.json is the earlier run's
     if result is None:
-        last = [h for h in history if h.get("ok")][-1]
-        result = {"method": folder.read_run()["method"], "weights": last.get("next_weights") or last["weights"],
+        method = folder.read_run()["method"]
+        ok = [h for h in history if h.get("ok", True)]
+        last = min(ok, key=lambda h: h["objective"]) if method == "bilevel" else ok[-1]
+        result = {"method": method, "weights": last.get("next_weights") or last["weights"],
                   "message": f"(no result.json: stopped after {len(history)} updates)",
                   "dc_evaluations": history[-1].get("dc_evaluations"), "wall_time_s": history[-1].get("wall_time_s")}
     weights = [result["weights"][n] for n in setup.tunable]
