@@ -1,12 +1,15 @@
 """Issue 11: a Table 4.4-style comparison of IOC run folders on one measured reference.
 
 For each run folder (``gaitioc ioc --out RUN``): method, message, weights, DC evaluations, wall
-time, and RMSE / Pearson r of hip, knee, ankle, GRFx, GRFy of the prediction at the reported
+time, the errors of the first prediction (``RUN/first/predict``, the initial weights; AR-IOC and
+bilevel) and RMSE / Pearson r of hip, knee, ankle, GRFx, GRFy of the prediction at the reported
 weights — against the J_t reconstruction (``RUN/reference``, what the thesis compares with) and
-against the measured mean cycle (``RUN/measured``). AR-IOC reports the mean of its last updates,
+against the measured mean cycle (``RUN/measured``), and the J_t reconstruction's own errors against
+the measured mean (the floor of any fit to it). AR-IOC reports the mean of its last updates,
 so its prediction is re-solved at those weights (warm started from its last prediction, or with
 ``--start reference`` from the J_t reconstruction, as Alg. 2's solves start); a
-finished run without result.json is evaluated at its last checkpointed update. Ends with the
+run without result.json, or resumed and cut before it wrote a new one, is evaluated at its last
+checkpointed update (bilevel: at its best evaluation). Ends with the
 Pearson r between the runs' weight vectors. JSON on stdout.
 
     python benchmarks/ioc_real_table.py RUN_A RUN_B ...
@@ -35,9 +38,13 @@ def evaluate(path: Path, resolve: bool = True, start: str = "last") -> dict:
     setup = folder.load_setup()
     result = json.loads((path / "result.json").read_text()) if (path / "result.json").is_file() else None
     history = folder.read_json("history.json")
+    if result is not None and len(history) > result.get("updates", len(history)):
+        result = None  # a resumed run cut before it finished: result.json is the earlier run's
     if result is None:
-        last = [h for h in history if h.get("ok")][-1]
-        result = {"method": folder.read_run()["method"], "weights": last.get("next_weights") or last["weights"],
+        method = folder.read_run()["method"]
+        ok = [h for h in history if h.get("ok", True)]
+        last = min(ok, key=lambda h: h["objective"]) if method == "bilevel" else ok[-1]
+        result = {"method": method, "weights": last.get("next_weights") or last["weights"],
                   "message": f"(no result.json: stopped after {len(history)} updates)",
                   "dc_evaluations": history[-1].get("dc_evaluations"), "wall_time_s": history[-1].get("wall_time_s")}
     weights = [result["weights"][n] for n in setup.tunable]
@@ -45,12 +52,22 @@ def evaluate(path: Path, resolve: bool = True, start: str = "last") -> dict:
     pred, attempts = solve_job(setup, "predict", weights, guess) if resolve else (guess, 0)
     bw = setup.body_mass * G
     measured, _ = measured_curves(path / "measured", bw)
-    return {"run": str(path), "method": result["method"], "message": result["message"],
-            "nodes": setup.transcription.nodes, "weights": dict(zip(setup.tunable, weights)),
-            "dc_evaluations": result["dc_evaluations"], "wall_time_s": result["wall_time_s"],
-            "start": start if resolve else "none (last/predict)", "predict_status": pred.status, "extra_dc": attempts,
-            "vs_jt": _rounded(gait_metrics(pred, setup.reference, setup.body_mass)),
-            "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured))}
+    row = {"run": str(path), "method": result["method"], "message": result["message"],
+           "nodes": setup.transcription.nodes, "weights": dict(zip(setup.tunable, weights)),
+           "dc_evaluations": result["dc_evaluations"], "wall_time_s": result["wall_time_s"],
+           "start": start if resolve else "none (last/predict)", "predict_status": pred.status, "extra_dc": attempts,
+           "vs_jt": _rounded(gait_metrics(pred, setup.reference, setup.body_mass)),
+           "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured)),
+           "jt_vs_measured": _rounded(compare_curves(cycle_curves(setup.reference, bw), measured))}
+    if not resolve and result["method"] == "arioc" and history:  # last/predict is the last update's, not the mean's
+        row["last_predict_weights"] = {n: round(history[-1]["weights"][n], 4) for n in setup.tunable}
+    if (path / "first" / "predict").is_dir():
+        first = folder.load_solution("first/predict")
+        row["initial"] = {"weights": {n: round(history[0]["weights"][n], 4) for n in setup.tunable},
+                          "predict_status": first.status,
+                          "vs_jt": _rounded(gait_metrics(first, setup.reference, setup.body_mass)),
+                          "vs_measured": _rounded(compare_curves(cycle_curves(first, bw), measured))}
+    return row
 
 
 def main() -> None:
