@@ -177,6 +177,24 @@ def test_resumed_run_continues_identically(setup, fake, tmp_path):
     assert fitness == sorted(fitness, reverse=True)  # elitist: the best never gets worse
 
 
+def test_a_resume_cut_short_leaves_no_result(setup, fake, tmp_path):
+    """The finished run's result.json goes when it is resumed; a resume interrupted before it ends leaves
+    a checkpoint and no result, so the folder does not look finished with the earlier generations."""
+    config = GeneticIOC(population=4, seed=3, workers=0)
+    run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=2))
+    assert (tmp_path / "run" / rf.RESULT_FILE).is_file()
+
+    def stop(record):
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=4), resume=True, progress=stop)
+    assert not (tmp_path / "run" / rf.RESULT_FILE).exists()
+    assert len(json.loads((tmp_path / "run" / rf.HISTORY_FILE).read_text())) == 3
+    resumed = run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=4), resume=True)
+    assert resumed.updates == 4 and (tmp_path / "run" / rf.RESULT_FILE).is_file()
+
+
 def test_warm_start_from_the_best_so_far(setup, fake, tmp_path):
     run_ga(setup, tmp_path / "run", GeneticIOC(population=4, generations=2, workers=0))
     state = _state(tmp_path / "run")

@@ -317,9 +317,10 @@ class ARIOC(EstimatorSettings):
                            f"{100 * self.outer_tol:.0f} %)")
             positive = sum(1 for h in ok if all(h["cost_track"][n] > h["cost_predict"][n] for n in names))
             if positive == len(ok):
-                notes.append(f"in each of the last {len(ok)} updates every gradient Ĉ_ref − C′ was positive: the "
-                             "adaptive reference is worse than the prediction in every tuned term (Pareto-dominated), "
-                             "so gradient descent can only lower every weight")
+                consequence = ("so gradient descent can only lower every weight" if self.outer == "difference" else
+                               "so only the ratio objective's weighing against ρ moves the weights")
+                notes.append(f"in each of the last {len(ok)} updates every Ĉ_ref − C′ was positive: the adaptive "
+                             f"reference is worse than the prediction in every tuned term (Pareto-dominated), {consequence}")
         return why, notes
 
     # -- resuming a folder -----------------------------------------------------------------------------

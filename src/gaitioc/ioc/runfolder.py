@@ -158,8 +158,9 @@ class RunFolder:
         files.write_json(self.file(HISTORY_FILE), state.get("history", []))
 
     def load_state(self, method: str, fp: str, required: Sequence[str] = ()) -> dict:
-        """The checkpoint's state; IOCError when it is missing, malformed, of another version,
-        method or run (fingerprint), or lacks a ``required`` key."""
+        """The checkpoint's state for a resume; IOCError when it is missing, malformed, of another version,
+        method or run (fingerprint), or lacks a ``required`` key. An earlier result.json is removed: the
+        resumed run writes its own when it ends, and one cut short must not look finished."""
         path = self.file(STATE_FILE)
         self.check_checkpoint()
         record = self.read_json(STATE_FILE)
@@ -170,6 +171,7 @@ class RunFolder:
         missing = [k for k in required if not isinstance(state, dict) or k not in state]
         if missing:
             raise IOCError(f"{path}: checkpoint lacks {', '.join(missing)}")
+        self.file(RESULT_FILE).unlink(missing_ok=True)
         return state
 
     def check_checkpoint(self) -> None:
