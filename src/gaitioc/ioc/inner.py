@@ -36,9 +36,10 @@ def j_t_terms(model) -> tuple[str, ...]:
     torso effort too, at the inner problem's fixed weight: a reference that held its trunk with an
     uncharged actuator (±80 N·m on subject01) would start every prediction from a point J_inner
     charges ~10⁷, where IPOPT wanders off to a crouched local optimum (docs/ioc_real.md §9)."""
-    desc = getattr(model, "desc", model)
-    lumbar = bool(desc.actuators_with_role("lumbar"))
-    return J_T_TERMS + (("torso_effort",) if lumbar else ())
+    from gaitioc.ocp.solve import gait_model
+    from gaitioc.ocp.terms import TERMS
+
+    return J_T_TERMS + (("torso_effort",) if TERMS["torso_effort"]().applies_to(gait_model(model)) else ())
 
 
 #: IPOPT iterations of one inner solve: a warm-started solve needs 30–100; one far beyond is stuck.

@@ -267,7 +267,7 @@ class Solution:
         return {
             "states": [f"{p}/value" for p in paths] + [f"{p}/speed" for p in paths]
                       + [f"/forceset/{m}/activation" for m in self.muscle_names]
-                      + (tendon if getattr(self, "tendon_force", None) is not None else []),
+                      + (tendon if self.tendon_force is not None else []),
             "tendon": tendon,
             "controls": [f"/forceset/{m}" for m in self.muscle_names]
                         + [f"/forceset/{a}" for a in self.actuator_names],
@@ -490,12 +490,13 @@ class Solution:
 
 @dataclass
 class _Shell:
-    """Just the names, to build file labels while loading."""
+    """Just the names, to build file labels while loading (tendon columns are looked up separately)."""
 
     coordinate_names: list[str]
     coordinate_joints: list[str]
     muscle_names: list[str]
     actuator_names: list[str]
+    tendon_force: None = None
 
 
 def _is_solution_summary(path: Path) -> bool:
