@@ -5,9 +5,10 @@ time, the errors of the first prediction (``RUN/first/predict``, the initial wei
 bilevel) and RMSE / Pearson r of hip, knee, ankle, GRFx, GRFy of the prediction at the reported
 weights — against the J_t reconstruction (``RUN/reference``, what the thesis compares with) and
 against the measured mean cycle (``RUN/measured``), and the J_t reconstruction's own errors against
-the measured mean (the floor of any fit to it). AR-IOC reports the mean of its last updates,
-so its prediction is re-solved at those weights (warm started from its last prediction, or with
-``--start reference`` from the J_t reconstruction, as Alg. 2's solves start); a
+the measured mean (the floor of any fit to it). The prediction is re-solved at the reported weights
+(warm started from the run's last prediction, or with ``--start reference`` from the J_t
+reconstruction, as Alg. 2's solves start); ``--no-resolve`` takes the run's own gait instead
+(``result/predict``, solved at the reported weights, or ``last/predict`` of an unfinished run). A
 run without result.json, or resumed and cut before it wrote a new one, is evaluated at its last
 checkpointed update (bilevel: at its best evaluation). Ends with the
 Pearson r between the runs' weight vectors. JSON on stdout.
@@ -25,6 +26,7 @@ import numpy as np
 from gaitioc.analysis.metrics import compare_curves, cycle_curves, gait_metrics, measured_curves, pearson_r
 from gaitioc.ioc.inner import solve_job
 from gaitioc.ioc.runfolder import RunFolder
+from gaitioc.ocp.solution import Solution
 from gaitioc.units import G
 
 
@@ -48,19 +50,24 @@ def evaluate(path: Path, resolve: bool = True, start: str = "last") -> dict:
                   "message": f"(no result.json: stopped after {len(history)} updates)",
                   "dc_evaluations": history[-1].get("dc_evaluations"), "wall_time_s": history[-1].get("wall_time_s")}
     weights = [result["weights"][n] for n in setup.tunable]
-    guess = folder.load_solution("last/predict") if start == "last" else setup.reference
-    pred, attempts = solve_job(setup, "predict", weights, guess) if resolve else (guess, 0)
+    shown = folder.result_gait()  # result/predict of a finished run (solved at its weights), else last/predict
+    if resolve:
+        guess = folder.load_solution("last/predict") if start == "last" else setup.reference
+        pred, attempts = solve_job(setup, "predict", weights, guess)
+    else:
+        pred, attempts = Solution.load(shown), 0
     bw = setup.body_mass * G
     measured, _ = measured_curves(path / "measured", bw)
     row = {"run": str(path), "method": result["method"], "message": result["message"],
            "nodes": setup.transcription.nodes, "weights": dict(zip(setup.tunable, weights)),
            "dc_evaluations": result["dc_evaluations"], "wall_time_s": result["wall_time_s"],
-           "start": start if resolve else "none (last/predict)", "predict_status": pred.status, "extra_dc": attempts,
+           "start": start if resolve else f"none ({shown.relative_to(path)})", "predict_status": pred.status,
+           "extra_dc": attempts,
            "vs_jt": _rounded(gait_metrics(pred, setup.reference, setup.body_mass)),
            "vs_measured": _rounded(compare_curves(cycle_curves(pred, bw), measured)),
            "jt_vs_measured": _rounded(compare_curves(cycle_curves(setup.reference, bw), measured))}
-    if not resolve and result["method"] == "arioc" and history:  # last/predict is the last update's, not the mean's
-        row["last_predict_weights"] = {n: round(history[-1]["weights"][n], 4) for n in setup.tunable}
+    if not resolve:  # the weights the gait evaluated was solved at (last/predict: the last update's)
+        row["predict_weights"] = {n: round(pred.weights[n], 4) for n in setup.tunable}
     if (path / "first" / "predict").is_dir():
         first = folder.load_solution("first/predict")
         row["initial"] = {"weights": {n: round(history[0]["weights"][n], 4) for n in setup.tunable},

@@ -87,10 +87,19 @@ def test_arioc_recovers_synthetic_weights(synthetic, tmp_path):
     assert err.max() < 0.1, res.weights
     hist = json.loads((tmp_path / "run" / "history.json").read_text())
     assert len(hist) == res.updates and all(h["ok"] for h in hist)
-    assert res.dc_evaluations == sum(h["track_attempts"] + h["predict_attempts"] + h["predict_restarts"] for h in hist)
+    assert res.result_predict_dc >= 1
+    assert res.dc_evaluations == res.result_predict_dc + sum(h["track_attempts"] + h["predict_attempts"]
+                                                             + h["predict_restarts"] for h in hist)
     for name in ("result.json", "run.json", "model.json", "reference/states.sto", "last/predict/states.sto",
-                 "last/track/states.sto"):
+                 "last/track/states.sto", "result/predict/states.sto"):
         assert (tmp_path / "run" / name).is_file(), name
+    # the gait of the result is solved at the result's (mean) weights, not at the last update's
+    gait = RunFolder(tmp_path / "run").load_solution("result/predict")
+    assert gait.success
+    last = hist[-1]["weights"]
+    assert any(abs(res.weights[n] - last[n]) > 1e-6 for n in synthetic.tunable)
+    for n in synthetic.tunable:
+        assert gait.weights[n] == pytest.approx(res.weights[n], rel=1e-12)
 
 
 class _Stop(Exception):

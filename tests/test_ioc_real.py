@@ -82,7 +82,7 @@ def _finish(history, omega, lower_bound, estimator=None):
                        bound_count=np.zeros(4, int), warm_track=None, warm_predict=None, history=history,
                        converged=True)
     setup = SimpleNamespace(tunable=NAMES, transcription=Transcription(15))
-    estimator._finish(state, setup, None)
+    estimator._finish(state, setup, None, estimator._recovered(state), (None, 0, None))
     return estimator.result_
 
 

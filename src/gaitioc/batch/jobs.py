@@ -89,4 +89,5 @@ def _metrics(run_dir: Path) -> dict:
 
     bw = float(read_json(run_dir / RUN_FILE)["body_mass"]) * G
     mean, _ = measured_curves(run_dir / "measured", bw)
-    return {"metrics": compare_curves(cycle_curves(Solution.load(run_dir / "last" / "predict"), bw), mean).to_dict()}
+    gait = Solution.load(RunFolder(run_dir).result_gait())
+    return {"metrics": compare_curves(cycle_curves(gait, bw), mean).to_dict()}

@@ -20,7 +20,9 @@ reference and the better of the two kept.
 Result: the mean of ω over the last ``window`` successful updates (Polyak–Ruppert averaging). Near
 the true weights the prediction now and then switches to a second gait configuration and the
 iterate dips for a few updates before it returns (see docs/ioc.md); the mean is the steadier
-estimate, and the last iterate is kept as ``final_weights``. Convergence: that mean moved less than
+estimate, and the last iterate is kept as ``final_weights``. The result's gait (``result/predict``)
+is one more prediction, solved at the mean weights, so that the gait reported is the gait of the
+weights reported. Convergence: that mean moved less than
 ``tol`` over the last ``window`` updates; at most ``max_updates`` updates.
 
 A failed inner solve (after its retries) never feeds a gradient: the update is logged as failed,
@@ -167,7 +169,9 @@ class ARIOC(EstimatorSettings):
                     record = self._update(pool, setup, state, checkpoint, fp)
                     if progress:
                         progress(record)
-            self._finish(state, setup, checkpoint)
+                recovered = self._recovered(state)
+                final = self._result_prediction(pool, setup, state, recovered)
+            self._finish(state, setup, checkpoint, recovered, final)
         return self
 
     def _start(self, setup, init, checkpoint, resume, desired, fp) -> ARIOCState:
@@ -270,7 +274,34 @@ class ARIOC(EstimatorSettings):
         state.velocity = np.zeros_like(state.omega)
         record["next_weights"] = dict(zip(record["weights"], state.omega.tolist()))
 
-    def _finish(self, state: ARIOCState, setup: InnerSetup, checkpoint) -> None:
+    def _recovered(self, state: ARIOCState) -> np.ndarray:
+        """The result's weights: the mean over the last ``window`` updates (the current iterate before that)."""
+        mean = averaged_weights(state.history, self.window)
+        return mean if mean is not None else state.omega
+
+    def _result_prediction(self, pool: SolvePool, setup: InnerSetup, state: ARIOCState,
+                           recovered: np.ndarray) -> tuple[Solution, int, Optional[str]]:
+        """(prediction at the recovered weights, its DC evaluations, a note when it failed).
+
+        The last update's prediction was solved at that update's weights, not at the mean the result
+        reports, so the gait of the result is solved once more, as an update's prediction is (from the
+        last adaptive reference, re-solved from it when that scores lower). A failure keeps the last
+        update's prediction, and the result says so.
+        """
+        last = state.warm_predict
+        if last is not setup.reference and all(
+                np.isclose(last.weights.get(n, np.nan), w, rtol=1e-12, atol=1e-12)
+                for n, w in zip(setup.tunable, recovered)):
+            return last, 0, None
+        (pred, attempts), = pool.solve([("predict", recovered, state.warm_track)])
+        if pred.success:
+            pred, again = _better_prediction(pool, setup, recovered, state.warm_track, pred)
+            return pred, attempts + again, None
+        return last, attempts, (f"the prediction at the recovered weights failed ({pred.status}): the gait shown "
+                                "is the last update's prediction, solved at that update's weights")
+
+    def _finish(self, state: ARIOCState, setup: InnerSetup, checkpoint, recovered: np.ndarray,
+                final: tuple[Solution, int, Optional[str]]) -> None:
         names = setup.tunable
         n = len(state.history)
         settled = state.converged
@@ -287,11 +318,13 @@ class ARIOC(EstimatorSettings):
         else:
             message = (f"stopped at the update limit ({n} updates) without meeting the convergence criterion"
                        + (": " + "; ".join(why_not) if why_not else "") + f" ({nodes} mesh intervals)")
-        mean = averaged_weights(state.history, self.window)
-        recovered = mean if mean is not None else state.omega
-        result = IOCResult(self.method, dict(zip(names, recovered.tolist())), converged, n, state.dc_evaluations,
-                           state.wall_time_s, message, final_weights=dict(zip(names, state.omega.tolist())),
-                           notes=notes, nodes=nodes, predict=state.warm_predict, track=state.warm_track)
+        predict, attempts, failed = final
+        if failed:
+            notes.append(failed)
+        result = IOCResult(self.method, dict(zip(names, recovered.tolist())), converged, n,
+                           state.dc_evaluations + attempts, state.wall_time_s, message,
+                           final_weights=dict(zip(names, state.omega.tolist())), notes=notes, nodes=nodes,
+                           predict=predict, track=state.warm_track, result_predict_dc=attempts)
         if checkpoint is not None:
             checkpoint.write_result(result)
         self.result_, self.history_ = result, state.history

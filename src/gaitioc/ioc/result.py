@@ -12,7 +12,7 @@ class IOCResult:
     """``weights``: the recovered tunable weights; ``converged``: the method's own test passed
     (see each method); ``message`` says what happened in words, ``notes`` anything a reader must
     know about the result (e.g. weights resting on bounds); ``nodes``: the mesh intervals the inner
-    problems used."""
+    problems used; ``predict``: the gait of ``weights`` (``result/predict`` in a run folder)."""
 
     method: str
     weights: dict[str, float]
@@ -24,6 +24,7 @@ class IOCResult:
     final_weights: Optional[dict[str, float]] = None  # AR-IOC: the last iterate (``weights`` is the mean)
     notes: list[str] = field(default_factory=list)
     nodes: Optional[int] = None  # mesh intervals of the inner problems
+    result_predict_dc: int = 0  # DC evaluations of the prediction at the recovered weights (in ``dc_evaluations``)
     predict: Optional[Solution] = None
     track: Optional[Solution] = None
 

@@ -15,7 +15,9 @@ A run folder holds data only (JSON and OpenSim .sto files), so sharing one never
   the prediction at the initial weights (the "before IOC" gait of the report).
 - ``measured/`` — with a reference folder from ``gaitioc prepare``: its mean cycle, what the report
   compares the gait before and after IOC with.
-- ``result.json``  — written when the run ends.
+- ``result.json``  — written when the run ends, after ``result/predict/``: the gait of the result's
+  weights (AR-IOC: solved once more at the mean weights it reports; GA and bilevel: the best
+  individual's prediction). The report shows this gait as "after IOC".
 
 Loading validates the checkpoint's format and version; a folder is locked (``flock`` on ``.lock``)
 while a run writes to it, so a second run on it is refused.
@@ -45,6 +47,7 @@ MODEL_FILE = "model.json"
 STATE_FILE = "state.json"
 HISTORY_FILE = "history.json"
 RESULT_FILE = "result.json"
+RESULT_PREDICT = "result/predict"
 LOCK_FILE = ".lock"
 STATE_FORMAT = "gaitioc.ioc-state"
 STATE_VERSION = 1
@@ -160,7 +163,8 @@ class RunFolder:
     def load_state(self, method: str, fp: str, required: Sequence[str] = ()) -> dict:
         """The checkpoint's state for a resume; IOCError when it is missing, malformed, of another version,
         method or run (fingerprint), or lacks a ``required`` key. An earlier result.json is removed: the
-        resumed run writes its own when it ends, and one cut short must not look finished."""
+        resumed run writes its own when it ends, and one cut short must not look finished (the same for
+        ``result/predict``)."""
         path = self.file(STATE_FILE)
         self.check_checkpoint()
         record = self.read_json(STATE_FILE)
@@ -172,6 +176,7 @@ class RunFolder:
         if missing:
             raise IOCError(f"{path}: checkpoint lacks {', '.join(missing)}")
         self.file(RESULT_FILE).unlink(missing_ok=True)
+        shutil.rmtree(self.file(RESULT_PREDICT), ignore_errors=True)
         return state
 
     def check_checkpoint(self) -> None:
@@ -220,7 +225,20 @@ class RunFolder:
         return Solution.load(self.file(name))
 
     def write_result(self, result) -> None:
+        """``result/predict`` (the gait of the result's weights, when it has one), then ``result.json``."""
+        if result.predict is not None:
+            self.save_solution(RESULT_PREDICT, result.predict)
         files.write_json(self.file(RESULT_FILE), result.to_dict())
+
+    def result_gait(self) -> Path:
+        """The folder of the gait to show for this run: ``result/predict`` of a finished run, else the
+        latest solution (``last/predict``, or its swapped-out copy when a kill interrupted the swap)."""
+        final = self.file(RESULT_PREDICT)
+        if self.file(RESULT_FILE).exists() and final.is_dir():
+            return final
+        last = self.file("last/predict")
+        old = last.with_name(".predict.old")
+        return old if not last.exists() and old.exists() else last
 
     # -- housekeeping ------------------------------------------------------------------------------
     _TEMPORARY = re.compile(r"^\..+\.tmp$")

@@ -7,15 +7,15 @@ and writes, into ``<run>/report`` by default,
 - ``weight_error.png`` — max |ω − ω_desired| and each |ω_i − ω_desired,i| against the update and
   against cumulative DC evaluations (thesis Fig. 4.3; only when the desired weights are known);
 - ``gait.png``         — hip, knee, ankle angle (deg) and GRFx, GRFy (body weights) of the right
-  leg over the full cycle, last prediction against the reference, RMSE and r in the titles
+  leg over the full cycle, the result's prediction against the reference, RMSE and r in the titles
   (Fig. 4.4/4.5);
 - ``activations.png``  — the right-leg muscle activations over the full cycle;
-- ``gait.gif``         — a stick-figure animation of the last prediction (needs Pillow);
+- ``gait.gif``         — a stick-figure animation of the result's prediction (needs Pillow);
 - ``report.json``, ``report.md`` — the numbers and a readable summary (Tables 4.2/4.4).
 
 When the run folder holds ``measured/`` (the mean cycle of a ``gaitioc prepare`` reference folder),
 the gait is also compared with the measurement itself: "before" is ``first/predict`` (the
-prediction at the initial weights, when saved), "after" is ``last/predict``; both against the
+prediction at the initial weights, when saved), "after" is the result's gait; both against the
 measured mean cycle. The report then also has
 
 - ``gait_measured.png``     — Fig. 4.5: the five quantities, measured mean ± SD (grey band), after
@@ -30,8 +30,9 @@ and ``report.json`` gains ``measured_task``, ``measured_metrics`` ({"before", "a
 "before" None without ``first/predict``) and ``emg`` (channel → muscle, scale, r), ``report.md`` a
 Table-4.2-style comparison. A ``measured/`` folder that cannot be read is skipped with a note.
 
-The gait shown is ``last/predict``: the prediction of the last update, solved at that update's
-weights (for AR-IOC one momentum step before the recovered weights). Metrics as in
+The gait shown is the result's: ``result/predict``, solved at the recovered weights (AR-IOC: at the
+mean weights it reports; GA/bilevel: the best individual). A run that has not finished shows
+``last/predict``, the prediction of its last update. Metrics as in
 :mod:`gaitioc.analysis.metrics`: RMSE in rad for angles and in body weights for GRF.
 
 :func:`trials_table` lays several runs out as thesis Table 4.1. Figures are drawn on
@@ -54,7 +55,7 @@ from matplotlib.ticker import MaxNLocator
 from gaitioc.analysis.metrics import QUANTITIES, SAMPLES, compare_curves, cycle_curves, gait_metrics, measured_curves, pearson_r
 from gaitioc.errors import DataError, GaitiocError
 from gaitioc.io.files import read_json, write_json
-from gaitioc.ioc.runfolder import HISTORY_FILE, RESULT_FILE, RUN_FILE, IOCError
+from gaitioc.ioc.runfolder import HISTORY_FILE, RESULT_FILE, RUN_FILE, IOCError, RunFolder
 from gaitioc.model.description import ModelDescription
 from gaitioc.ocp.solution import SUMMARY_FILE, Solution
 from gaitioc.units import G
@@ -125,9 +126,7 @@ def _named(weights: Any, names: Sequence[str]) -> Optional[dict[str, float]]:
 def _load(run_dir: Path) -> _Run:
     run = read_json(run_dir / RUN_FILE, IOCError)
     history_path = run_dir / HISTORY_FILE
-    predict_dir = run_dir / "last" / "predict"
-    if not predict_dir.exists() and (run_dir / "last" / ".predict.old").exists():
-        predict_dir = run_dir / "last" / ".predict.old"  # a run killed while swapping in its latest solution
+    predict_dir = RunFolder(run_dir).result_gait()
     history = read_json(history_path, IOCError) if history_path.exists() else []
     if not isinstance(history, list):
         raise GaitiocError(f"{history_path}: not a list of update records")
@@ -197,7 +196,7 @@ def _on_percent(table: Any, column: str, percent: np.ndarray) -> np.ndarray:
 
 
 def _emg_channels(r: _Run, folder: Path) -> tuple[list[_EMGChannel], list[str]]:
-    """The mapped EMG channels of ``folder`` against the last prediction, and notes on skipped ones."""
+    """The mapped EMG channels of ``folder`` against the prediction shown, and notes on skipped ones."""
     from gaitioc.data.emg import scale_to
     from gaitioc.data.reference_folder import read_emg
     from gaitioc.io.storage import read_table
@@ -258,7 +257,8 @@ def _recovered(r: _Run, series: np.ndarray) -> dict[str, float]:
 
 
 def _predict_update(r: _Run) -> Any:
-    """The update whose weights ``last/predict`` was solved at (the last one when none matches).
+    """The update whose weights the gait shown was solved at; None when it was solved at weights of
+    no update (AR-IOC's ``result/predict``, at the mean weights).
 
     AR-IOC: the latest match (a run stopped by a failed update keeps the previous prediction). GA:
     the first match, the generation that found the best-so-far weights.
@@ -269,7 +269,7 @@ def _predict_update(r: _Run) -> Any:
         h = _named(r.history[k - 1]["weights"], r.tunable) or {}
         if h and all(n in w and math.isclose(w[n], v, rel_tol=1e-12, abs_tol=1e-12) for n, v in h.items()):
             return r.history[k - 1].get("update", k)
-    return r.history[-1].get("update", len(r.history))
+    return None if r.result is not None else r.history[-1].get("update", len(r.history))
 
 
 def _number(x: Any, default: float = math.nan) -> float:
@@ -728,7 +728,9 @@ def _markdown(s: dict, files: list[str], notes: list[str]) -> str:
         out.append(f"| {n} | {_fmt(init.get(n))} | {_fmt(s['weights'].get(n))} | {_fmt(desired.get(n))} "
                    f"| {_fmt(errors.get(n))} |")
     p = s["predict"]
-    out += ["", f"## Gait of the last prediction (update {p['update']}, {p['status']})", "",
+    where = (f"the prediction of update {p['update']}" if p["update"] is not None
+             else "the prediction at the recovered weights")
+    out += ["", f"## Gait: {where} ({p['status']})", "",
             (f"Against the reference ({s.get('reference_kind', 'reference')}) over the full cycle of the right "
              "leg; RMSE in rad for angles and in body weights for GRF."), "",
             "| | " + " | ".join(f"{QUANTITY_LABELS[k][0]} ({QUANTITY_LABELS[k][2]})" for k in QUANTITIES) + " |",
@@ -739,7 +741,7 @@ def _markdown(s: dict, files: list[str], notes: list[str]) -> str:
         out.append("| RMSE before IOC | " + " | ".join(_fmt(s["metrics_before"]["rmse"][k], 3) for k in QUANTITIES) + " |")
     out += _measured_markdown(s)
     if not p["success"]:
-        notes = [f"the last prediction did not converge ({p['status']}): its gait is not a valid solution"] + notes
+        notes = [f"the prediction shown did not converge ({p['status']}): its gait is not a valid solution"] + notes
     if notes:
         out += ["", "## Notes", ""] + [f"- {n}" for n in notes]
     out += ["", "## Figures", ""]
@@ -762,7 +764,7 @@ def _measured_markdown(s: dict) -> list[str]:
            f"{task.get('n_cycles', '–')} {'half cycle(s), mirrored' if task.get('cycle_kind') == 'half' else 'cycles'}",
            ("- before: the prediction at the initial weights" if before else
             "- before: – (no prediction at the initial weights in first/predict)"),
-           "- after: the last prediction; RMSE in rad for angles and in body weights for GRF", "",
+           "- after: the prediction shown (the result's gait); RMSE in rad for angles and in body weights for GRF", "",
            "| quantity | RMSE before | RMSE after | r before | r after |", "|---|---|---|---|---|"]
     for k in QUANTITIES:
         out.append(f"| {QUANTITY_LABELS[k][0]} ({QUANTITY_LABELS[k][2]}) "
@@ -827,7 +829,7 @@ def build_report(run_dir: Path | str, out_dir: Path | str | None = None) -> Path
     if not _pillow_available():
         notes.append("gait.gif not written: Pillow is not installed")
     elif not np.all(np.isfinite(r.predict.q)):
-        notes.append("gait.gif not written: the last prediction has non-finite coordinates")
+        notes.append("gait.gif not written: the prediction shown has non-finite coordinates")
     else:
         _animate(r, out / "gait.gif")
         files.append("gait.gif")
