@@ -181,18 +181,22 @@ def test_a_resume_cut_short_leaves_no_result(setup, fake, tmp_path):
     """The finished run's result.json goes when it is resumed; a resume interrupted before it ends leaves
     a checkpoint and no result, so the folder does not look finished with the earlier generations."""
     config = GeneticIOC(population=4, seed=3, workers=0)
-    run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=2))
+    first = run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=2))
     assert (tmp_path / "run" / rf.RESULT_FILE).is_file()
+    gait = RunFolder(tmp_path / "run").load_solution(rf.RESULT_PREDICT)  # the best individual's gait
+    assert gait.weights == setup.weights([first.weights[n] for n in setup.tunable])
 
     def stop(record):
         raise KeyboardInterrupt
 
     with pytest.raises(KeyboardInterrupt):
         run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=4), resume=True, progress=stop)
-    assert not (tmp_path / "run" / rf.RESULT_FILE).exists()
+    assert not (tmp_path / "run" / rf.RESULT_FILE).exists() and not (tmp_path / "run" / rf.RESULT_PREDICT).exists()
+    assert RunFolder(tmp_path / "run").result_gait() == tmp_path / "run" / "last" / "predict"
     assert len(json.loads((tmp_path / "run" / rf.HISTORY_FILE).read_text())) == 3
     resumed = run_ga(setup, tmp_path / "run", dataclasses.replace(config, generations=4), resume=True)
     assert resumed.updates == 4 and (tmp_path / "run" / rf.RESULT_FILE).is_file()
+    assert RunFolder(tmp_path / "run").result_gait() == tmp_path / "run" / rf.RESULT_PREDICT
 
 
 def test_warm_start_from_the_best_so_far(setup, fake, tmp_path):
