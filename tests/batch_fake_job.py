@@ -1,7 +1,7 @@
 """A cheap job function for the batch tests: checkpointed steps, a pid file, deterministic weights.
 
-Each step sleeps ``delay`` s (params, default 0.2), then writes the step counter atomically to
-``counter.json`` and appends the step number to ``steps.log`` (so executions can be counted). Each
+Each step sleeps ``delay`` s (params, default 0.2), appends the step number to ``steps.log`` (so
+executions can be counted), then commits the step counter atomically to ``counter.json``. Each
 start appends ``<pid> <steps already done>`` to ``starts.log`` and writes ``pid``. The step count
 is ``steps`` or ``max_updates`` (default 5); ``fail`` raises a GaitiocError with that message.
 """
@@ -40,7 +40,7 @@ def run(params: dict, folder: Path) -> dict:
         raise GaitiocError(params["fail"])
     for i in range(done, steps):
         time.sleep(delay)
+        _append(folder / "steps.log", str(i))  # the step's work, then its checkpoint (a kill between re-runs it)
         atomic_write_text(state, json.dumps({"done": i + 1}))
-        _append(folder / "steps.log", str(i))
     return {"weights": weights_for(params), "rmse": {"hip": 0.01 * steps}, "dc_evaluations": steps,
             "wall_time_s": steps * delay}

@@ -105,7 +105,8 @@ def test_plan_of_eight_jobs_runs_each_exactly_once_and_reruns_nothing(ray_local,
 
 
 def test_killed_worker_is_retried_and_resumes_from_its_checkpoint(ray_local, tmp_path):
-    jobs = fake_jobs(4, steps=6)
+    # the kill lands in the 0.5 s sleep after a checkpoint, so no step is half done (the killer polls every 0.02 s)
+    jobs = fake_jobs(4, steps=6, delay=0.5)
     out = tmp_path / "batch"
     target = out / "jobs" / jobs[0].id
     killed = []
