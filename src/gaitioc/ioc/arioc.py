@@ -170,8 +170,9 @@ class ARIOC(EstimatorSettings):
                     if progress:
                         progress(record)
                 recovered = self._recovered(state)
+                t0 = time.perf_counter()
                 final = self._result_prediction(pool, setup, state, recovered)
-            self._finish(state, setup, checkpoint, recovered, final)
+            self._finish(state, setup, checkpoint, recovered, final, time.perf_counter() - t0)
         return self
 
     def _start(self, setup, init, checkpoint, resume, desired, fp) -> ARIOCState:
@@ -301,7 +302,7 @@ class ARIOC(EstimatorSettings):
                                 "is the last update's prediction, solved at that update's weights")
 
     def _finish(self, state: ARIOCState, setup: InnerSetup, checkpoint, recovered: np.ndarray,
-                final: tuple[Solution, int, Optional[str]]) -> None:
+                final: tuple[Solution, int, Optional[str]], final_s: float = 0.0) -> None:
         names = setup.tunable
         n = len(state.history)
         settled = state.converged
@@ -322,7 +323,7 @@ class ARIOC(EstimatorSettings):
         if failed:
             notes.append(failed)
         result = IOCResult(self.method, dict(zip(names, recovered.tolist())), converged, n,
-                           state.dc_evaluations + attempts, state.wall_time_s, message,
+                           state.dc_evaluations + attempts, state.wall_time_s + final_s, message,
                            final_weights=dict(zip(names, state.omega.tolist())), notes=notes, nodes=nodes,
                            predict=predict, track=state.warm_track, result_predict_dc=attempts)
         if checkpoint is not None:
