@@ -414,6 +414,128 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
     return out
 
 
+# -- tracking: both optima under both costs, cross-warm-started ------------------------------------
+#: Moco's tracking goals of :func:`gaitioc.opensim_backend.client.moco_track`'s defaults.
+MOCO_TRACKING_WEIGHT, MOCO_TRACKING_EFFORT = 10.0, 0.1
+
+
+def _moco_tracking_cost(model, traj, reference) -> float:
+    """Moco's tracking objective from arrays: 10·∫Σ_j(q_j − q_j^ref)² dt + 0.1·∫Σ_i u_i² dt (rad; trapezoidal)."""
+    t = traj["time"] - traj["time"][0]
+    tt = reference.time - reference.time[0]
+    err = sum((traj["q"][:, model.coordinate_names.index(n)] - np.interp(t, tt, np.asarray(ref))) ** 2
+              for n, ref in reference.coordinates.items())
+    return float(MOCO_TRACKING_WEIGHT * np.trapezoid(err, t)
+                 + MOCO_TRACKING_EFFORT * np.trapezoid(np.sum(traj["excitation"] ** 2, axis=1), t))
+
+
+def _moco_track_solve(model, osim, guess_sto, tmp, nodes, reference, max_iterations, parallel, timeout,
+                      save: Path | None) -> dict:
+    """One Moco tracking solve (or the one saved at ``save``); returns its result with our-order arrays."""
+    from gaitioc.opensim_backend import client
+
+    if save is not None and save.exists():
+        return json.loads(save.read_text()) | {"reused_from": str(save)}
+    joints = list(reference.coordinates)
+    cpu0, t0 = _cpu_children(), time.perf_counter()
+    r = client.moco_track(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp,
+                          reference={"time": reference.time, "coordinates": joints,
+                                     "q": np.stack([reference.coordinates[n] for n in joints], 1)},
+                          guess_states_sto=str(guess_sto), transcription="trapezoidal",
+                          coordinates=model.coordinate_names, max_iterations=max_iterations, parallel=parallel,
+                          timeout=timeout)
+    data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
+                              "objective_terms")}
+    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
+             "trajectory": {k: np.asarray(v).tolist() for k, v in _traj_from_moco(model, r).items()}}
+    if save is not None:
+        save.parent.mkdir(parents=True, exist_ok=True)
+        part = save.with_suffix(".part")
+        part.write_text(json.dumps(data))
+        os.replace(part, save)
+    return data
+
+
+def compare_tracking(nodes=50, moco_dir: Path | None = None, moco_parallel=None, moco_max_iterations=1000,
+                     moco_timeout=3600.0, runs=3) -> dict:
+    """The 50-interval tracking problem of :func:`main` solved by both, each trajectory under both costs.
+
+    The reference is our effort optimum at Moco's scale (hip, knee, ankle of both legs), both start from
+    the cold start, and each is then re-solved by the other from its optimum. Our cost is evaluated by
+    :func:`gaitioc.ocp.evaluate.evaluate`, Moco's from the arrays (checked against Moco's own value).
+    """
+    from gaitioc.opensim_backend import client
+
+    desc = load_preset("gait11dof18musc")
+    model = gait_model(desc)
+    task, mesh = GaitTask(speed=SPEED, stride_time=STRIDE), Transcription(nodes)
+    cold = cold_start(model, task, mesh)
+    pred = _ours(model, task, mesh, EFFORT_ONLY, {"effort": float(model.nm)}, cold)
+    joints = [n for n in model.coordinate_names if n.startswith(("hip_flexion", "knee_angle", "ankle_angle"))]
+    reference = Reference(pred.time, {n: pred.q[:, pred.coordinate_names.index(n)] for n in joints})
+    weights = {"control": 1.0, "track_kinematics": TRACK_WEIGHT}
+    problem = gait_problem(model, task, [TrackKinematics(tuple(joints)) if t == "track_kinematics" else t
+                                         for t in TRACK_TERMS], mesh)
+
+    def costs(traj, sol=None) -> dict:
+        g = Guess.from_solution(sol) if sol is not None else _guess(model, traj)
+        ev = evaluate(problem, weights, g, reference)
+        return {"ours": ev["objective"], "ours_cost_vector": ev["cost_vector"],
+                "ours_constraint_groups": {k: float(f"{v:.3g}") for k, v in ev["constraint_groups"].items()},
+                "ours_bound_violation_scaled": ev["bound_violation_scaled"],
+                "moco": _moco_tracking_cost(model, traj, reference)}
+
+    def ours_from(guess) -> tuple:
+        c0 = time.process_time()
+        sol = problem.solve(weights, guess, reference=reference)
+        return sol, {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective,
+                     "max_constraint_violation": sol.max_constraint_violation, "solve_s": round(sol.solve_time_s, 3),
+                     "cpu_s": round(time.process_time() - c0, 3), "load_1min": _load()}
+
+    out: dict = {"preset": desc.name, "nodes": nodes, "transcription": "trapezoidal", "tracked": joints,
+                 "ours_weights": weights, "moco_goals": {"tracking": MOCO_TRACKING_WEIGHT,
+                                                         "effort_exponent_2": MOCO_TRACKING_EFFORT},
+                 "reference": {"status": pred.status, "iterations": pred.iterations}}
+    sols = [ours_from(cold) for _ in range(max(runs, 1))]
+    ours, row = sols[0]
+    row["runs_cpu_s"] = [r["cpu_s"] for _, r in sols]
+    row["median_cpu_s"] = statistics.median(row["runs_cpu_s"])
+    ours_traj = _sol_traj(ours)
+    row["costs"] = costs(ours_traj, ours)
+    out["ours_from_cold_start"] = row
+    cold_traj = _sol_traj(cold)
+    with tempfile.TemporaryDirectory() as tmp:
+        osim = Path(tmp) / "model.osim"
+        client.export_osim(desc, osim)
+        for start, src in (("cold", cold_traj), ("ours", ours_traj)):
+            sto = Path(tmp) / f"guess_{start}.sto"
+            client.moco_guess_from_arrays(str(osim), str(sto), src["time"], model.coordinate_names, src["q"], src["qdot"],
+                                          model.muscle_names, src["activation"], excitation=src["excitation"])
+            save = None if moco_dir is None else Path(moco_dir) / f"moco_track_from_{start}_{nodes}.json"
+            try:
+                r = _moco_track_solve(model, osim, sto, tmp, nodes, reference, moco_max_iterations, moco_parallel,
+                                      moco_timeout, save)
+            except Exception as exc:  # a timeout: report it and go on
+                out[f"moco_from_{start}"] = {"error": str(exc)}
+                continue
+            traj = {k: np.asarray(v) for k, v in r.pop("trajectory").items()}
+            r["costs"] = costs(traj)
+            r["vs_ours_optimum"] = _similarity_all(model, traj, ours_traj)
+            r["vs_its_guess"] = _similarity_all(model, traj, src)
+            out[f"moco_from_{start}"] = r
+            if start == "cold":
+                sol, back = ours_from(_guess(model, traj))
+                back["costs"] = costs(_sol_traj(sol), sol)
+                back["vs_its_guess"] = _similarity_all(model, _sol_traj(sol), traj)
+                back["vs_ours_optimum"] = _similarity_all(model, _sol_traj(sol), ours_traj)
+                out["ours_from_moco_optimum"] = back
+    m = out.get("moco_from_cold", {})
+    if "costs" in m:
+        out["moco_own_objective_vs_formula"] = m["objective"] / m["costs"]["moco"] - 1.0
+        out["ratio_cpu"] = m["cpu_s"] / row["median_cpu_s"]
+    return out
+
+
 if __name__ == "__main__":
     ap = argparse.ArgumentParser()
     ap.add_argument("--nodes", type=int, default=50)
@@ -438,7 +560,13 @@ if __name__ == "__main__":
     ap.add_argument("--moco-verbosity", type=int, default=0,
                     help="--compare: Moco's verbosity; > 0 also drops its stop file (delete it to end a solve early)")
     ap.add_argument("--moco-timeout", type=float, default=3600.0, help="--compare: seconds per Moco solve")
+    ap.add_argument("--compare-tracking", action="store_true",
+                    help="only the tracking problem: both optima under both costs, cross-warm-started")
     args = ap.parse_args()
+    if args.compare_tracking:
+        print(json.dumps(compare_tracking(args.nodes, args.moco_dir, args.moco_parallel, args.moco_max_iterations,
+                                          args.moco_timeout, max(args.runs, 1)), indent=1))
+        raise SystemExit(0)
     if args.compare:
         print(json.dumps(compare(args.nodes, args.moco_dir, tuple(args.moco_starts), args.moco_parallel,
                                  args.moco_max_iterations, args.moco_timeout, tuple(args.ours_controls),

@@ -310,3 +310,26 @@ def test_a_warm_start_of_another_problem_is_a_one_line_error(model):
         problem.solve(WEIGHTS, warm_start={"x": np.zeros(3), "lam_x": np.zeros(3), "lam_g": np.zeros(3)})
     with pytest.raises(GaitiocError, match="needs a guess or a warm start"):
         problem.solve(WEIGHTS)
+
+
+def test_acceleration_bound_is_a_task_setting_that_the_optimum_obeys(model, solution):
+    """``GaitTask.max_acceleration`` bounds every |q̈|: set below the peak of the default optimum, the
+    re-solve from that optimum converges with every |q̈| within it (the accelerations are checked
+    against finite differences of q̇ too, so the bound is on the motion, not only on a variable).
+    The default is not written into task dicts, so run folders from before keep their fingerprint."""
+    from gaitioc.errors import GaitiocError
+    from gaitioc.ocp.problem import Guess
+    from gaitioc.ocp.solve import gait_problem, inner_terms
+
+    peak = float(np.max(np.abs(solution.qddot)))
+    bound = 0.7 * peak
+    task = GaitTask(speed=1.2, stride_time=1.0, max_acceleration=bound)
+    sol = gait_problem(model, task, inner_terms(model), Transcription()).solve(WEIGHTS, Guess.from_solution(solution))
+    assert sol.success, sol.message
+    assert np.max(np.abs(sol.qddot)) <= bound * (1 + 1e-6), (np.max(np.abs(sol.qddot)), bound)
+    mean_qdd = np.diff(sol.qdot, axis=0) / np.diff(sol.time)[:, None]  # trapezoidal: the interval's mean q̈
+    assert np.max(np.abs(mean_qdd)) <= bound * (1 + 1e-6)
+    assert sol.task["max_acceleration"] == bound and "max_acceleration" not in TASK.to_dict()
+    assert GaitTask(**task.to_dict()) == task
+    with pytest.raises(GaitiocError, match="max_acceleration must be a positive number"):
+        GaitTask(speed=1.2, max_acceleration=float("nan")).validate()

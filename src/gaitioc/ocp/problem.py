@@ -47,7 +47,6 @@ from gaitioc.units import G
 #: Quantities computed from rigid-tendon fibre lengths (refused on a compliant-tendon model).
 RIGID_TENDON_QUANTITIES = frozenset({"metabolic_rate"})
 QDOT_BOUND = 20.0  # rad/s (and m/s for translations)
-QDDOT_BOUND = 500.0  # rad/s²
 #: Typical magnitudes of speeds and accelerations: the NLP works with variables divided by these.
 QDOT_SCALE, QDDOT_SCALE = 5.0, 50.0
 #: Bound and scale of the compliant-tendon force rate dF̃_T/dt (1/s); F̃_T itself is bounded by
@@ -405,10 +404,11 @@ class GaitProblem:
         nq, nm = m.nq, m.nm
         qlo, qhi = self._bounds()
         nt_ = nm if self.compliant else 0
-        lo = np.concatenate([qlo, np.full(nq, -QDOT_BOUND), np.full(nq, -QDDOT_BOUND), np.full(nm, task.min_activation),
+        amax = task.max_acceleration
+        lo = np.concatenate([qlo, np.full(nq, -QDOT_BOUND), np.full(nq, -amax), np.full(nm, task.min_activation),
                              np.full(nm, task.min_activation), [a.min_control for a in m.desc.actuators],
                              np.full(nt_, MIN_NORM_TENDON_FORCE), np.full(nt_, -TENDON_FORCE_RATE_BOUND)])
-        hi = np.concatenate([qhi, np.full(nq, QDOT_BOUND), np.full(nq, QDDOT_BOUND), np.ones(nm), np.ones(nm),
+        hi = np.concatenate([qhi, np.full(nq, QDOT_BOUND), np.full(nq, amax), np.ones(nm), np.ones(nm),
                              [a.max_control for a in m.desc.actuators],
                              np.full(nt_, MAX_NORM_TENDON_FORCE), np.full(nt_, TENDON_FORCE_RATE_BOUND)])
         LO, HI = np.tile((lo / self.scale)[:, None], (1, P)), np.tile((hi / self.scale)[:, None], (1, P))

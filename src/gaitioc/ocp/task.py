@@ -14,6 +14,9 @@ import numpy as np
 from gaitioc.errors import GaitiocError
 from gaitioc.model.bounds import coordinate_bounds
 
+#: Default bound of |q̈| (rad/s², m/s²) of every coordinate.
+DEFAULT_MAX_ACCELERATION = 500.0
+
 
 @dataclass
 class GaitTask:
@@ -22,7 +25,10 @@ class GaitTask:
     ``stride_time=None`` leaves the final time free within ``half_cycle_bounds`` (Ch. 5).
     ``bounds`` overrides the Ch. 4.2.1 coordinate bounds (rad or m by coordinate name, see
     :mod:`gaitioc.model.bounds`); ``min_activation`` is the lower bound of activations and
-    excitations.
+    excitations; ``max_acceleration`` bounds |q̈| of every coordinate (rad/s² or m/s²). Moco's explicit
+    dynamics has no such bound: its effort optimum of the benchmark reaches 1230 rad/s² at the
+    foot–ground contact (docs/benchmarks.md), which the default excludes; without any bound a cold
+    start stalls at infeasible points with q̈ of several thousand rad/s².
     """
 
     speed: float
@@ -30,6 +36,7 @@ class GaitTask:
     half_cycle_bounds: tuple[float, float] = (0.3, 0.8)
     min_activation: float = 0.01
     bounds: dict[str, tuple[float, float]] = field(default_factory=dict)
+    max_acceleration: float = DEFAULT_MAX_ACCELERATION
 
     def validate(self) -> "GaitTask":
         if not (np.isfinite(self.speed) and 0.0 < self.speed < 10.0):
@@ -41,6 +48,8 @@ class GaitTask:
             raise GaitiocError(f"half_cycle_bounds must be increasing and positive, got {self.half_cycle_bounds}")
         if not 0.0 <= self.min_activation < 1.0:
             raise GaitiocError("min_activation must be in [0, 1)")
+        if not (np.isfinite(self.max_acceleration) and self.max_acceleration > 0.0):
+            raise GaitiocError(f"max_acceleration must be a positive number of rad/s², got {self.max_acceleration}")
         for name, (blo, bhi) in self.bounds.items():
             if not blo < bhi:
                 raise GaitiocError(f"bounds of '{name}' must be increasing, got ({blo}, {bhi})")
@@ -55,7 +64,12 @@ class GaitTask:
         return coordinate_bounds(desc, self.bounds)
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        """Plain data; ``max_acceleration`` only where it differs from its default, so that run folders
+        written before it existed keep their fingerprint (``--resume``) and read back the same."""
+        out = asdict(self)
+        if out["max_acceleration"] == DEFAULT_MAX_ACCELERATION:
+            del out["max_acceleration"]
+        return out
 
 
 SCHEMES = ("trapezoidal", "hermite-simpson")
