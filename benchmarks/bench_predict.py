@@ -320,17 +320,24 @@ def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, ti
 
 
 def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
-            moco_max_iterations=1000, moco_timeout=3600.0, ours_controls=OURS_CONTROLS, moco_verbosity=0) -> dict:
-    """Both optima under one cost, and each solver started from the other's optimum (see docs/benchmarks.md)."""
+            moco_max_iterations=1000, moco_timeout=3600.0, ours_controls=OURS_CONTROLS, moco_verbosity=0,
+            max_acceleration: float | None = None) -> dict:
+    """Both optima under one cost, and each solver started from the other's optimum (see docs/benchmarks.md).
+
+    ``max_acceleration``: our |q̈| bound (``GaitTask.max_acceleration``; None: the default). Moco's explicit
+    dynamics has none; a bound that no optimum reaches makes the two problems the same."""
     from gaitioc.opensim_backend import client
 
     desc = load_preset("gait11dof18musc")
     model = gait_model(desc)
     task, mesh = GaitTask(speed=SPEED, stride_time=STRIDE), Transcription(nodes)
+    cold = cold_start(model, task, mesh)
+    if max_acceleration is not None:
+        task = GaitTask(speed=SPEED, stride_time=STRIDE, max_acceleration=max_acceleration)
     weights = {"effort": 1.0}
     problem = gait_problem(model, task, EFFORT_ONLY, mesh)
-    cold = cold_start(model, task, mesh)
     out: dict = {"preset": desc.name, "nodes": nodes, "transcription": "trapezoidal", "weights": weights,
+                 "max_acceleration": task.max_acceleration,
                  "moco_effort_weight": MOCO_EFFORT_WEIGHT, "moco_max_iterations": moco_max_iterations,
                  "moco_parallel": moco_parallel, "expected_moco_over_ours": model.nm}
 
@@ -559,6 +566,8 @@ if __name__ == "__main__":
                     help="--compare: our re-solves besides the cold-start one (none: skip them)")
     ap.add_argument("--moco-verbosity", type=int, default=0,
                     help="--compare: Moco's verbosity; > 0 also drops its stop file (delete it to end a solve early)")
+    ap.add_argument("--max-acceleration", type=float, default=None,
+                    help="--compare: our |q̈| bound in rad/s² (GaitTask.max_acceleration; default: the task's default)")
     ap.add_argument("--moco-timeout", type=float, default=3600.0, help="--compare: seconds per Moco solve")
     ap.add_argument("--compare-tracking", action="store_true",
                     help="only the tracking problem: both optima under both costs, cross-warm-started")
@@ -570,7 +579,7 @@ if __name__ == "__main__":
     if args.compare:
         print(json.dumps(compare(args.nodes, args.moco_dir, tuple(args.moco_starts), args.moco_parallel,
                                  args.moco_max_iterations, args.moco_timeout, tuple(args.ours_controls),
-                                 args.moco_verbosity), indent=1))
+                                 args.moco_verbosity, args.max_acceleration), indent=1))
         raise SystemExit(0)
     print(json.dumps(main(args.nodes, args.runs, args.moco, () if args.no_scaling else tuple(args.scaling),
                           args.moco_parallel, args.moco_max_iterations, args.warm), indent=1))
