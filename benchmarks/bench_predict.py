@@ -426,6 +426,11 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
 MOCO_TRACKING_WEIGHT, MOCO_TRACKING_EFFORT = 10.0, 0.1
 
 
+#: Our tracking solve with other IPOPT settings than the defaults (tolerance 10⁻⁴, monotone μ), which stop
+#: it ~10 % above the local optimum that these reach (docs/benchmarks.md).
+TRACKING_VARIANTS = {"tol_1e-6": {"tol": 1e-6}, "mu_adaptive": {"mu_strategy": "adaptive"}}
+
+
 def _moco_tracking_cost(model, traj, reference) -> float:
     """Moco's tracking objective from arrays: 10·∫Σ_j(q_j − q_j^ref)² dt + 0.1·∫Σ_i u_i² dt (rad; trapezoidal)."""
     t = traj["time"] - traj["time"][0]
@@ -492,9 +497,9 @@ def compare_tracking(nodes=50, moco_dir: Path | None = None, moco_parallel=None,
                 "ours_bound_violation_scaled": ev["bound_violation_scaled"],
                 "moco": _moco_tracking_cost(model, traj, reference)}
 
-    def ours_from(guess) -> tuple:
+    def ours_from(guess, ipopt=None) -> tuple:
         c0 = time.process_time()
-        sol = problem.solve(weights, guess, reference=reference)
+        sol = problem.solve(weights, guess, reference=reference, ipopt=ipopt)
         return sol, {"status": sol.status, "iterations": sol.iterations, "objective": sol.objective,
                      "max_constraint_violation": sol.max_constraint_violation, "solve_s": round(sol.solve_time_s, 3),
                      "cpu_s": round(time.process_time() - c0, 3), "load_1min": _load()}
@@ -510,6 +515,13 @@ def compare_tracking(nodes=50, moco_dir: Path | None = None, moco_parallel=None,
     ours_traj = _sol_traj(ours)
     row["costs"] = costs(ours_traj, ours)
     out["ours_from_cold_start"] = row
+    for label, ipopt in TRACKING_VARIANTS.items():
+        variants = [ours_from(cold, ipopt) for _ in range(max(runs, 1))]
+        sol, vrow = variants[0]
+        vrow |= {"ipopt": ipopt, "runs_cpu_s": [r["cpu_s"] for _, r in variants],
+                 "median_cpu_s": statistics.median(r["cpu_s"] for _, r in variants),
+                 "costs": costs(_sol_traj(sol), sol), "vs_ours_optimum": _similarity_all(model, _sol_traj(sol), ours_traj)}
+        out[f"ours_{label}_from_cold_start"] = vrow
     cold_traj = _sol_traj(cold)
     with tempfile.TemporaryDirectory() as tmp:
         osim = Path(tmp) / "model.osim"
@@ -540,6 +552,8 @@ def compare_tracking(nodes=50, moco_dir: Path | None = None, moco_parallel=None,
     if "costs" in m:
         out["moco_own_objective_vs_formula"] = m["objective"] / m["costs"]["moco"] - 1.0
         out["ratio_cpu"] = m["cpu_s"] / row["median_cpu_s"]
+        out["ratio_cpu_variants"] = {label: m["cpu_s"] / out[f"ours_{label}_from_cold_start"]["median_cpu_s"]
+                                     for label in TRACKING_VARIANTS}
     return out
 
 
