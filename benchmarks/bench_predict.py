@@ -428,7 +428,9 @@ MOCO_TRACKING_WEIGHT, MOCO_TRACKING_EFFORT = 10.0, 0.1
 
 #: Our tracking solve with other IPOPT settings than the defaults (tolerance 10⁻⁴, monotone μ), which stop
 #: it ~10 % above the local optimum that these reach (docs/benchmarks.md).
-TRACKING_VARIANTS = {"tol_1e-6": {"tol": 1e-6}, "mu_adaptive": {"mu_strategy": "adaptive"}}
+#: ``metis``: MUMPS's METIS ordering, the default only from ``METIS_MIN_NODES`` intervals (see ocp.problem).
+TRACKING_VARIANTS = {"tol_1e-6": {"tol": 1e-6}, "mu_adaptive": {"mu_strategy": "adaptive"},
+                     "metis": {"mumps_pivot_order": 5}, "metis_tol_1e-6": {"mumps_pivot_order": 5, "tol": 1e-6}}
 
 
 def _moco_tracking_cost(model, traj, reference) -> float:
