@@ -293,30 +293,34 @@ def _similarity_all(model, a, b) -> dict:
             "excitation_rmse": round(float(np.sqrt(np.mean((a["excitation"] - b["excitation"]) ** 2))), 4)}
 
 
+def _timed_moco(model, save: Path | None, call) -> dict:
+    """Run one Moco solve ``call()`` (or reuse the one saved at ``save``): its result, CPU time and
+    our-order arrays, written atomically to ``save``."""
+    if save is not None and save.exists():
+        return json.loads(save.read_text()) | {"reused_from": str(save)}
+    cpu0, t0 = _cpu_children(), time.perf_counter()
+    r = call()
+    data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
+                              "objective_terms")}
+    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
+             "trajectory": {k: np.asarray(v).tolist() for k, v in _traj_from_moco(model, r).items()}}
+    if save is not None:
+        save.parent.mkdir(parents=True, exist_ok=True)
+        part = save.with_suffix(".part")
+        part.write_text(json.dumps(data))
+        os.replace(part, save)
+    return data
+
+
 def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, timeout, save: Path | None,
                 verbosity=0) -> dict:
     """One Moco prediction (or the one saved at ``save``); returns its result with our-order arrays."""
     from gaitioc.opensim_backend import client
 
-    if save is not None and save.exists():
-        data = json.loads(save.read_text())
-        return data | {"reused_from": str(save)}
-    cpu0, t0 = _cpu_children(), time.perf_counter()
-    r = client.moco_predict(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=MOCO_EFFORT_WEIGHT,
-                            guess_states_sto=str(guess_sto), transcription="trapezoidal",
-                            coordinates=model.coordinate_names, max_iterations=max_iterations, parallel=parallel,
-                            timeout=timeout, verbosity=verbosity)
-    traj = _traj_from_moco(model, r)
-    data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
-                              "objective_terms")}
-    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
-             "trajectory": {k: np.asarray(v).tolist() for k, v in traj.items()}}
-    if save is not None:
-        save.parent.mkdir(parents=True, exist_ok=True)
-        tmp_path = save.with_suffix(".part")
-        tmp_path.write_text(json.dumps(data))
-        os.replace(tmp_path, save)
-    return data
+    return _timed_moco(model, save, lambda: client.moco_predict(
+        str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=MOCO_EFFORT_WEIGHT, guess_states_sto=str(guess_sto),
+        transcription="trapezoidal", coordinates=model.coordinate_names, max_iterations=max_iterations,
+        parallel=parallel, timeout=timeout, verbosity=verbosity))
 
 
 def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
@@ -448,26 +452,12 @@ def _moco_track_solve(model, osim, guess_sto, tmp, nodes, reference, max_iterati
     """One Moco tracking solve (or the one saved at ``save``); returns its result with our-order arrays."""
     from gaitioc.opensim_backend import client
 
-    if save is not None and save.exists():
-        return json.loads(save.read_text()) | {"reused_from": str(save)}
     joints = list(reference.coordinates)
-    cpu0, t0 = _cpu_children(), time.perf_counter()
-    r = client.moco_track(str(osim), SPEED, 0.5 * STRIDE, nodes, tmp,
-                          reference={"time": reference.time, "coordinates": joints,
-                                     "q": np.stack([reference.coordinates[n] for n in joints], 1)},
-                          guess_states_sto=str(guess_sto), transcription="trapezoidal",
-                          coordinates=model.coordinate_names, max_iterations=max_iterations, parallel=parallel,
-                          timeout=timeout)
-    data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
-                              "objective_terms")}
-    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
-             "trajectory": {k: np.asarray(v).tolist() for k, v in _traj_from_moco(model, r).items()}}
-    if save is not None:
-        save.parent.mkdir(parents=True, exist_ok=True)
-        part = save.with_suffix(".part")
-        part.write_text(json.dumps(data))
-        os.replace(part, save)
-    return data
+    ref = {"time": reference.time, "coordinates": joints, "q": np.stack([reference.coordinates[n] for n in joints], 1)}
+    return _timed_moco(model, save, lambda: client.moco_track(
+        str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, reference=ref, guess_states_sto=str(guess_sto),
+        transcription="trapezoidal", coordinates=model.coordinate_names, max_iterations=max_iterations,
+        parallel=parallel, timeout=timeout))
 
 
 def compare_tracking(nodes=50, moco_dir: Path | None = None, moco_parallel=None, moco_max_iterations=1000,
