@@ -26,9 +26,9 @@ class GaitTask:
     ``bounds`` overrides the Ch. 4.2.1 coordinate bounds (rad or m by coordinate name, see
     :mod:`gaitioc.model.bounds`); ``min_activation`` is the lower bound of activations and
     excitations; ``max_acceleration`` bounds |q̈| of every coordinate (rad/s² or m/s²). Moco's explicit
-    dynamics has no such bound: its effort optimum of the benchmark reaches 1230 rad/s² at the
-    foot–ground contact (docs/benchmarks.md), which the default excludes; without any bound a cold
-    start stalls at infeasible points with q̈ of several thousand rad/s².
+    dynamics has no such bound. A wider bound admits lower-effort optima whose q̈ alternates between
+    neighbouring points at the foot–ground contact (trapezoidal ringing that forward simulation does not
+    reproduce); the default keeps them out (docs/benchmarks.md, issue 15).
     """
 
     speed: float
