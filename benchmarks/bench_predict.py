@@ -35,6 +35,7 @@ prediction after 5 % weight changes (primal–dual warm start vs primal only, ag
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import resource
@@ -293,16 +294,27 @@ def _similarity_all(model, a, b) -> dict:
             "excitation_rmse": round(float(np.sqrt(np.mean((a["excitation"] - b["excitation"]) ** 2))), 4)}
 
 
-def _timed_moco(model, save: Path | None, call) -> dict:
-    """Run one Moco solve ``call()`` (or reuse the one saved at ``save``): its result, CPU time and
-    our-order arrays, written atomically to ``save``."""
+def _inputs_key(guess_sto, *arrays) -> str:
+    """Fingerprint of a Moco solve's inputs: its guess file and any arrays it tracks."""
+    h = hashlib.sha1(Path(guess_sto).read_bytes())
+    for a in arrays:
+        h.update(np.ascontiguousarray(a, dtype=float).tobytes())
+    return h.hexdigest()
+
+
+def _timed_moco(model, save: Path | None, call, key: str) -> dict:
+    """Run one Moco solve ``call()`` (or reuse the one saved at ``save`` if it was solved from the same
+    inputs, ``key``): its result, CPU time and our-order arrays, written atomically to ``save``."""
     if save is not None and save.exists():
-        return json.loads(save.read_text()) | {"reused_from": str(save)}
+        saved = json.loads(save.read_text())
+        if saved.get("inputs_sha1") == key:
+            return saved | {"reused_from": str(save)}
     cpu0, t0 = _cpu_children(), time.perf_counter()
     r = call()
     data = {k: r[k] for k in ("wall_s", "solver_duration_s", "iterations", "success", "status", "objective",
                               "objective_terms")}
-    data |= {"cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0, "load_1min_end": _load(),
+    data |= {"inputs_sha1": key, "cpu_s": _cpu_children() - cpu0, "call_wall_s": time.perf_counter() - t0,
+             "load_1min_end": _load(),
              "trajectory": {k: np.asarray(v).tolist() for k, v in _traj_from_moco(model, r).items()}}
     if save is not None:
         save.parent.mkdir(parents=True, exist_ok=True)
@@ -320,7 +332,7 @@ def _moco_solve(model, osim, guess_sto, tmp, nodes, max_iterations, parallel, ti
     return _timed_moco(model, save, lambda: client.moco_predict(
         str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, effort_weight=MOCO_EFFORT_WEIGHT, guess_states_sto=str(guess_sto),
         transcription="trapezoidal", coordinates=model.coordinate_names, max_iterations=max_iterations,
-        parallel=parallel, timeout=timeout, verbosity=verbosity))
+        parallel=parallel, timeout=timeout, verbosity=verbosity), _inputs_key(guess_sto))
 
 
 def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold"), moco_parallel=None,
@@ -430,11 +442,11 @@ def compare(nodes=50, moco_dir: Path | None = None, moco_starts=("ours", "cold")
 MOCO_TRACKING_WEIGHT, MOCO_TRACKING_EFFORT = 10.0, 0.1
 
 
-#: Our tracking solve with other IPOPT settings than the defaults (tolerance 10⁻⁴, monotone μ), which stop
-#: it ~10 % above the local optimum that these reach (docs/benchmarks.md).
-#: ``metis``: MUMPS's METIS ordering, the default only from ``METIS_MIN_NODES`` intervals (see ocp.problem).
-TRACKING_VARIANTS = {"tol_1e-6": {"tol": 1e-6}, "mu_adaptive": {"mu_strategy": "adaptive"},
-                     "metis": {"mumps_pivot_order": 5}, "metis_tol_1e-6": {"mumps_pivot_order": 5, "tol": 1e-6}}
+#: Our tracking solve with other IPOPT settings than the defaults (docs/benchmarks.md). ``unscaled_amf``: the
+#: defaults before 2026-12-21 (objective not scaled by N/15, MUMPS's own ordering), which stopped 5.5 % above
+#: Moco's optimum; ``tol_1e-6`` and ``mu_adaptive``: does a tighter test or adaptive μ still go lower?
+TRACKING_VARIANTS = {"unscaled_amf": {"obj_scaling_factor": 1.0, "mumps_pivot_order": 7}, "tol_1e-6": {"tol": 1e-6},
+                     "mu_adaptive": {"mu_strategy": "adaptive"}}
 
 
 def _moco_tracking_cost(model, traj, reference) -> float:
@@ -457,7 +469,7 @@ def _moco_track_solve(model, osim, guess_sto, tmp, nodes, reference, max_iterati
     return _timed_moco(model, save, lambda: client.moco_track(
         str(osim), SPEED, 0.5 * STRIDE, nodes, tmp, reference=ref, guess_states_sto=str(guess_sto),
         transcription="trapezoidal", coordinates=model.coordinate_names, max_iterations=max_iterations,
-        parallel=parallel, timeout=timeout))
+        parallel=parallel, timeout=timeout), _inputs_key(guess_sto, reference.time, ref["q"]))
 
 
 def compare_tracking(nodes=50, moco_dir: Path | None = None, moco_parallel=None, moco_max_iterations=1000,

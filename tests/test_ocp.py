@@ -333,3 +333,24 @@ def test_acceleration_bound_is_a_task_setting_that_the_optimum_obeys(model, solu
     assert GaitTask(**task.to_dict()) == task
     with pytest.raises(GaitiocError, match="max_acceleration must be a positive number"):
         GaitTask(speed=1.2, max_acceleration=float("nan")).validate()
+
+
+def test_fine_tracking_meshes_scale_the_objective_and_predictions_do_not(model):
+    """IPOPT's tolerance is absolute and every term an integral: a tracking problem on N > 15 intervals has its
+    objective scaled by N/15 (and METIS from 50); predictive problems and meshes of 15 or fewer keep the defaults."""
+    from gaitioc.ocp.problem import IPOPT_DEFAULTS, default_solver_options
+    from gaitioc.ocp.solve import gait_problem, inner_terms
+    from gaitioc.ocp.terms.tracking import TrackKinematics
+
+    plain = IPOPT_DEFAULTS | {"obj_scaling_factor": 1.0, "mumps_pivot_order": 7}
+    assert default_solver_options(Transcription(15), tracking=True) == plain
+    assert default_solver_options(Transcription(8), tracking=True) == plain
+    assert default_solver_options(Transcription(50)) == plain
+    assert default_solver_options(Transcription(45), tracking=True)["obj_scaling_factor"] == pytest.approx(3.0)
+    assert default_solver_options(Transcription(50), tracking=True)["mumps_pivot_order"] == 5
+    assert default_solver_options(Transcription(75))["mumps_pivot_order"] == 5
+    tracking = gait_problem(model, TASK, ("control", TrackKinematics(("hip_flexion_r",))), Transcription(20))
+    predictive = gait_problem(model, TASK, inner_terms(model), Transcription(20))
+    assert tracking.solver_options["obj_scaling_factor"] == pytest.approx(20 / 15)
+    assert predictive.solver_options["obj_scaling_factor"] == 1.0
+    assert tracking.solver("ipopt", {"tol": 1e-6}).solver_options["obj_scaling_factor"] == pytest.approx(20 / 15)

@@ -84,23 +84,39 @@ class PathConstraint:
 
 IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, "max_iter": 3000,
                   "print_level": 0, "sb": "yes", "linear_solver": "mumps", "mu_strategy": "monotone"}
+#: Mesh on which IPOPT's tolerances are set (the 15 intervals of Ch. 4.2.1). Every cost term is an
+#: integral, so each mesh variable's share of the objective gradient shrinks as 1/N, and IPOPT's test
+#: of the dual infeasibility (``tol``, absolute, max norm) is 15/N times as loose on N intervals.
+#: A tracking problem on a finer mesh has its objective scaled by N/15 (``obj_scaling_factor``), so
+#: that the test means what it means on 15: at 50 intervals it then stops below Moco's converged
+#: tracking optimum (1.3 %) instead of 5.5 % above it, in 51 iterations instead of 39. Predictive
+#: problems keep the unscaled test: at 50 intervals they are flat near their optimum, and the scaled
+#: test turns the exoskeleton's active case from converged into cycling at IPOPT's iteration cap
+#: (docs/benchmarks.md, issue 15). On 15 intervals and coarser the factor is 1.
+TOLERANCE_NODES = 15
 #: From this many mesh intervals on, MUMPS orders the KKT matrix with METIS (nested dissection,
 #: ``mumps_pivot_order`` 5) instead of its automatic choice (AMF here). The KKT system of a mesh is
 #: banded with a periodic coupling (symmetry); METIS keeps its factorisation near linear in N:
 #: 0.12 instead of 0.47 CPU s per iteration at 100 intervals, where the solve then converges (47
 #: iterations) instead of stalling at IPOPT's acceptable level (docs/benchmarks.md, issue 15).
-#: Below, the ordering changes the rounding and through it which nearby optimum the flat problems
-#: end in: at 15 intervals (the IOC's and the demo's mesh) that changed the demo's path, and at 50
-#: the exoskeleton's natural case stopped converging in its cold stage. Until the objective is
-#: scaled so that IPOPT's tolerance means the same at every problem size, coarser meshes keep
-#: MUMPS's own choice.
+#: Below, the ordering changes the rounding and through it which nearby optimum the flat predictive
+#: problems end in: at 15 intervals (the IOC's and the demo's mesh) that changed the demo's path, and
+#: at 50 the exoskeleton's natural case stopped converging in its cold stage. A tracking problem has
+#: one optimum (every converged point within 0.09°), so it takes METIS from
+#: :data:`METIS_MIN_NODES_TRACKING` intervals: 5.4 instead of 8.6 CPU s at 50.
 METIS_MIN_NODES = 75
+METIS_MIN_NODES_TRACKING = 50
 
 
-def default_solver_options(transcription: Transcription) -> dict:
-    """:data:`IPOPT_DEFAULTS`, with the METIS ordering on meshes of :data:`METIS_MIN_NODES` or more."""
-    large = transcription.nodes >= METIS_MIN_NODES
-    return dict(IPOPT_DEFAULTS) | ({"mumps_pivot_order": 5} if large else {})
+def default_solver_options(transcription: Transcription, tracking: bool = False) -> dict:
+    """:data:`IPOPT_DEFAULTS`; the objective scale (N/15 for a ``tracking`` problem on a mesh finer than
+    :data:`TOLERANCE_NODES`, else 1); MUMPS's ordering (METIS from :data:`METIS_MIN_NODES` intervals,
+    :data:`METIS_MIN_NODES_TRACKING` when tracking; else its automatic choice, 7). Both are always given,
+    so that passing one problem kind's defaults as options to another gives that kind's solve."""
+    n = transcription.nodes
+    scale = n / TOLERANCE_NODES if tracking and n > TOLERANCE_NODES else 1.0
+    metis = n >= (METIS_MIN_NODES_TRACKING if tracking else METIS_MIN_NODES)
+    return dict(IPOPT_DEFAULTS) | {"obj_scaling_factor": scale, "mumps_pivot_order": 5 if metis else 7}
 
 
 #: IPOPT options of a primal–dual warm start (:meth:`GaitProblem.solve` with ``warm_start``): start the
@@ -163,7 +179,7 @@ class GaitProblem:
         self._param_sizes = [(t, n, k) for t in self.terms for n, k in t.parameters().items()]
         self.path_constraints = list(path_constraints)
         self._path_param_sizes = [(c, n, k) for c in self.path_constraints for n, k in c.parameters().items()]
-        self.solver_options = default_solver_options(transcription) | dict(solver_options or {})
+        self.solver_options = default_solver_options(transcription, self.needs_reference) | dict(solver_options or {})
         self.last_stats: dict = {}  # CasADi's timing and call counts of the latest solve
         self._build()
 
@@ -175,7 +191,7 @@ class GaitProblem:
         """Set the NLP solver's options (only ``'ipopt'``), over :func:`default_solver_options`."""
         if name != "ipopt":
             raise GaitiocError(f"unknown solver '{name}' (only 'ipopt')")
-        self.solver_options = default_solver_options(self.transcription) | dict(options or {})
+        self.solver_options = default_solver_options(self.transcription, self.needs_reference) | dict(options or {})
         self._nlp_opts["ipopt"] = dict(self.solver_options)
         self._solver = ca.nlpsol("gait", "ipopt", self._nlp, self._nlp_opts)
         return self

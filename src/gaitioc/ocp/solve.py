@@ -16,7 +16,7 @@ import numpy as np
 from gaitioc.model.description import ModelDescription
 from gaitioc.model.dynamics import GaitModel
 from gaitioc.ocp.guess import walking_guess
-from gaitioc.ocp.problem import GaitProblem, Guess, PathConstraint
+from gaitioc.ocp.problem import GaitProblem, Guess, PathConstraint, default_solver_options
 from gaitioc.ocp.reference import Reference
 from gaitioc.ocp.solution import Solution
 from gaitioc.ocp.task import GaitTask, Transcription
@@ -85,7 +85,10 @@ def cold_start(model: GaitModel, task: GaitTask, transcription: Transcription = 
     The kinematic template alone (``walking_guess``) is not dynamically consistent; predicting
     straight from it ends in hopping local optima on coarse meshes. Tracking its joint angles with
     minimal effort (J_t of eq. 4.11 without GRF) gives a walking trajectory the model can produce;
-    its last iterate is used even when that small problem stops short of convergence.
+    its last iterate is used even when that small problem stops short of convergence. It is a guess,
+    so it is solved with the predictive problems' solver settings
+    (:func:`~gaitioc.ocp.problem.default_solver_options`): the tracking problems' objective scaling
+    on fine meshes would move it, and with it every prediction that starts from it.
     """
     T = task.half_cycle_time or float(np.mean(task.half_cycle_bounds))
     template = walking_guess(model, task.speed, T)
@@ -95,7 +98,7 @@ def cold_start(model: GaitModel, task: GaitTask, transcription: Transcription = 
     fixed = GaitTask(**{**task.to_dict(), "stride_time": 2 * T})
     sol = track(model, fixed, {"track_kinematics": COLD_START_TRACKING_WEIGHT}, ref, guess=template,
                 terms=("control", TrackKinematics(tuple(joints))), transcription=transcription,
-                ipopt={"max_iter": COLD_START_ITERATIONS})
+                ipopt=default_solver_options(transcription) | {"max_iter": COLD_START_ITERATIONS})
     return Guess.from_solution(sol)
 
 
