@@ -89,7 +89,7 @@ IPOPT_DEFAULTS = {"tol": 1e-4, "constr_viol_tol": 1e-6, "acceptable_tol": 1e-3, 
 #: of the dual infeasibility (``tol``, absolute, max norm) is 15/N times as loose on N intervals.
 #: A tracking problem on a finer mesh has its objective scaled by N/15 (``obj_scaling_factor``), so
 #: that the test means what it means on 15: at 50 intervals it then stops below Moco's converged
-#: tracking optimum (1.3 %) instead of 5.5 % above it, in 51 iterations instead of 39. Predictive
+#: tracking optimum (1.3 %) instead of 5.5 % above it, in 50 iterations instead of 39. Predictive
 #: problems keep the unscaled test: at 50 intervals they are flat near their optimum, and the scaled
 #: test turns the exoskeleton's active case from converged into cycling at IPOPT's iteration cap
 #: (docs/benchmarks.md, issue 15). On 15 intervals and coarser the factor is 1.
@@ -103,7 +103,7 @@ TOLERANCE_NODES = 15
 #: problems end in: at 15 intervals (the IOC's and the demo's mesh) that changed the demo's path, and
 #: at 50 the exoskeleton's natural case stopped converging in its cold stage. A tracking problem has
 #: one optimum (every converged point within 0.09°), so it takes METIS from
-#: :data:`METIS_MIN_NODES_TRACKING` intervals: 5.4 instead of 8.6 CPU s at 50.
+#: :data:`METIS_MIN_NODES_TRACKING` intervals (5.4 instead of 8.6 CPU s at 50, one pair of runs).
 METIS_MIN_NODES = 75
 METIS_MIN_NODES_TRACKING = 50
 
