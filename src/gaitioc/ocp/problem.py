@@ -238,6 +238,13 @@ class GaitProblem:
     def _bounds(self):
         return self.task.coordinate_bounds(self.model.desc)
 
+    def _integrand_function(self) -> ca.Function:
+        """The cost integrands at one point, from its scaled variables and parameters."""
+        zs = ca.SX.sym("z", self.nz)
+        q, qd, qdd, a, e, ea, _, _ = self._split(zs * ca.DM(self.scale))
+        par = ca.SX.sym("par", self.n_params)
+        return ca.Function("integrands_point", [zs, par], [self._node_function()(q, qd, qdd, a, e, ea, par)])
+
     def _point_function(self) -> ca.Function:
         """Everything nonlinear at one point: cost integrands, scaled residual, activation rates,
         tendon equilibrium (compliant tendons), path constraints."""
@@ -279,7 +286,9 @@ class GaitProblem:
         point = self._point_function()
         nphi = point.size1_out(0)
         PHI = point.map(P)(ZS, PAR)
-        f, g = self._assemble(Z, PHI, T, W)
+        _, g = self._assemble(Z, PHI, T, W)
+        # f from the cost integrands alone: f and its gradient then skip the dynamics residuals
+        f = self._objective(self._integrand_function().map(P)(ZS, PAR), T, W)
         nlp = {"x": x, "p": p, "f": f, "g": g}
         self._nlp = nlp
         self._cost_vector = ca.Function("cost_vector", [x, p], [self._cost(Z, PHI, T)])
@@ -368,15 +377,18 @@ class GaitProblem:
             g.append(ca.vec(path))
             names.append(("path constraints", path.numel()))
         self._g_names = names
-        # J = Σ ω_i (1/d)∫c_i dt with d = v·T at every feasible point (the speed constraint): the
-        # time cancels and J stays separable over the mesh; the reported cost vector divides by d.
-        # Terms not divided by distance contribute ω_i ∫c_i dt = ω_i T Σ_k w_k c_ik.
+        return self._objective(integrands, T, W), ca.vertcat(*g)
+
+    def _objective(self, integrands, T, W):
+        """J = Σ ω_i (1/d)∫c_i dt with d = v·T at every feasible point (the speed constraint): the
+        time cancels and J stays separable over the mesh; the reported cost vector divides by d.
+        Terms not divided by distance contribute ω_i ∫c_i dt = ω_i T Σ_k w_k c_ik."""
         per_term = ca.mtimes(integrands, ca.DM(self._quadrature()))
         div = self._divided()
-        f = ca.dot(W * ca.DM(div), per_term) / task.speed
+        f = ca.dot(W * ca.DM(div), per_term) / self.task.speed
         if not np.all(div):
             f = f + T * ca.dot(W * ca.DM(1 - div), per_term)
-        return f, ca.vertcat(*g)
+        return f
 
     def _hessian_of_lagrangian(self, x, p, Z, ZS, T, W, PAR, point, nphi) -> ca.Function:
         """Exact Hessian of the Lagrangian from per-point Hessians (block diagonal over the mesh).
